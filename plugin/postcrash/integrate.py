@@ -1,0 +1,185 @@
+"""Fixed-step classic RK4, compiled: one kernel for an ego stepped by a host and for a batch.
+
+``run_steps`` advances one run by n sub-steps and writes a log row whenever the global step
+index is a multiple of ``steps_per_log``; ``integrate_batch`` calls it for N independent runs
+in parallel. Time is always ``k·h`` for the global step index k, so a run cut into host steps
+and the same run integrated in one go give the same numbers, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from postcrash.control import law
+from postcrash.models import dynamic, kinematic, planar
+
+# Columns of a log row.
+T, VX, VY, WZ, X, Y, PSI, STEER, FORCE = range(9)
+N_LOG = 9
+LOG_NAMES = ("t", "vx", "vy", "wz", "x", "y", "psi", "steer", "force")
+
+# States decay exponentially after an impact and reach subnormal floats after ~70 s, where float
+# arithmetic is many times slower. Below this magnitude a state is physically zero; flushing it
+# keeps every product of two states and a step size a normal float.
+_FLUSH_BELOW = 1e-100
+
+# Taylor coefficients of sin and cos; with |a| < _SMALL_TURN the truncation is below rounding.
+_S3, _S5, _S7 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0
+_C2, _C4, _C6, _C8 = -0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0
+_SMALL_TURN = 1e-2
+
+
+@njit(cache=True, inline="always")
+def _flush(v):
+    return 0.0 if abs(v) < _FLUSH_BELOW else v
+
+
+@njit(cache=True, inline="always")
+def _turned(sin_psi, cos_psi, a):
+    """sin and cos of ψ + a from those of ψ.
+
+    An RK4 stage turns the heading by a fraction of h·wz, far below 1e-2 rad at any sensible
+    sub-step, where a short series is exact to rounding; it saves two libm calls a stage.
+    """
+    if abs(a) < _SMALL_TURN:
+        q = a * a
+        sa = a + a * q * (_S3 + q * (_S5 + q * _S7))
+        ca = 1.0 + q * (_C2 + q * (_C4 + q * (_C6 + q * _C8)))
+    else:
+        sa, ca = math.sin(a), math.cos(a)
+    return sin_psi * ca + cos_psi * sa, cos_psi * ca - sin_psi * sa
+
+
+@njit(cache=True, inline="always")
+def _stage(kin, model, vx, vy, wz, sin_psi, cos_psi, d, f, p):
+    """Derivative of the six states at one RK4 stage; the kinematic model's vy, wz are algebraic."""
+    if kin:
+        dvx, vy, wz = kinematic(vx, d, f, p)
+        dvy, dwz = 0.0, 0.0
+    else:
+        dvx, dvy, dwz = dynamic(model, vx, vy, wz, d, f, p)
+    dx, dy, dpsi = planar(vx, vy, wz, sin_psi, cos_psi)
+    return dvx, dvy, dwz, dx, dy, dpsi
+
+
+@njit(cache=True, inline="always")
+def _rk4(kin, model, vx, vy, wz, x, y, psi, k, h, p, c, d0, f0):
+    """One classic RK4 step from t = k·h; the law at the step's start (d0, f0) is passed in.
+
+    Returns the new state, the least vx any stage saw, and the law at the step's end.
+    """
+    half = 0.5 * h
+    d_half, f_half = law((k + 0.5) * h, c)
+    d_end, f_end = law((k + 1) * h, c)
+    s1, c1 = math.sin(psi), math.cos(psi)
+    a1, b1, g1, u1, v1, w1 = _stage(kin, model, vx, vy, wz, s1, c1, d0, f0, p)
+    vx2 = vx + half * a1
+    s2, c2 = _turned(s1, c1, half * w1)
+    a2, b2, g2, u2, v2, w2 = _stage(kin, model, vx2, vy + half * b1, wz + half * g1, s2, c2,
+                                    d_half, f_half, p)
+    vx3 = vx + half * a2
+    s3, c3 = _turned(s1, c1, half * w2)
+    a3, b3, g3, u3, v3, w3 = _stage(kin, model, vx3, vy + half * b2, wz + half * g2, s3, c3,
+                                    d_half, f_half, p)
+    vx4 = vx + h * a3
+    s4, c4 = _turned(s1, c1, h * w3)
+    a4, b4, g4, u4, v4, w4 = _stage(kin, model, vx4, vy + h * b3, wz + h * g3, s4, c4,
+                                    d_end, f_end, p)
+    sixth = h / 6.0
+    nvx = vx + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    nvy = vy + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+    nwz = wz + sixth * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
+    nx = x + sixth * (u1 + 2.0 * u2 + 2.0 * u3 + u4)
+    ny = y + sixth * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
+    npsi = psi + sixth * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
+    least_vx = min(vx2, vx3, vx4, nvx)
+    return nvx, nvy, nwz, nx, ny, npsi, least_vx, d_end, f_end
+
+
+@njit(cache=True, inline="always")
+def _log_row(out, row, t, vx, vy, wz, x, y, psi, d, f):
+    out[row, T] = t
+    out[row, VX] = vx
+    out[row, VY] = vy
+    out[row, WZ] = wz
+    out[row, X] = x
+    out[row, Y] = y
+    out[row, PSI] = psi
+    out[row, STEER] = d
+    out[row, FORCE] = f
+
+
+@njit(cache=True, inline="always")
+def _params(a):
+    return a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9]
+
+
+@njit(cache=True, inline="always")
+def _control(a):
+    return a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11]
+
+
+@njit(cache=True)
+def run_steps(state, k0, n, h, model, params, control, min_speed, steps_per_log, out, row):
+    """Advance ``state`` (vx, vy, wz, x, y, ψ; updated in place) by n RK4 steps from global
+    step k0, logging into ``out[row:]`` after every step whose end is a multiple of
+    steps_per_log.
+
+    A step starting below min_speed, or one whose stages would fall below half of it, is taken
+    by the kinematic model (DESIGN §3.5): no stage ever divides by a vanishing vx.
+    Returns (next free row, first global step taken kinematically or -1).
+    """
+    p = _params(params)
+    c = _control(control)
+    vx, vy, wz, x, y, psi = state[0], state[1], state[2], state[3], state[4], state[5]
+    first_kinematic = -1
+    vx_floor = 0.5 * min_speed
+    d, f = law(k0 * h, c)
+    for k in range(k0, k0 + n):
+        ok = False
+        if vx >= min_speed:
+            nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(False, model, vx, vy, wz, x, y,
+                                                                 psi, k, h, p, c, d, f)
+            ok = least_vx >= vx_floor and math.isfinite(nvx + nvy + nwz + nx + ny + npsi)
+        if not ok:
+            nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(True, model, vx, vy, wz, x, y,
+                                                                 psi, k, h, p, c, d, f)
+            _, nvy, nwz = kinematic(nvx, nd, nf, p)
+            if first_kinematic < 0:
+                first_kinematic = k
+        vx, vy, wz = _flush(nvx), _flush(nvy), _flush(nwz)
+        x, y, psi = _flush(nx), _flush(ny), _flush(npsi)
+        d, f = nd, nf
+        if (k + 1) % steps_per_log == 0:
+            _log_row(out, row, (k + 1) * h, vx, vy, wz, x, y, psi, d, f)
+            row += 1
+    state[0], state[1], state[2], state[3], state[4], state[5] = vx, vy, wz, x, y, psi
+    return row, first_kinematic
+
+
+@njit(cache=True)
+def log_state(state, k, h, control, out, row):
+    """Write the log row of ``state`` at global step k (t = k·h)."""
+    d, f = law(k * h, _control(control))
+    _log_row(out, row, k * h, state[0], state[1], state[2], state[3], state[4], state[5], d, f)
+
+
+@njit(cache=True, parallel=True)
+def integrate_batch(states, n, h, models, params, controls, min_speed, steps_per_log, out,
+                    first_kinematic):
+    """Integrate N independent runs from t = 0 for n steps each, in parallel.
+
+    states (N, 6) is advanced in place; out (N, n // steps_per_log + 1, N_LOG) receives each
+    run's log from t = 0; first_kinematic (N,) the first step taken kinematically, or -1.
+    """
+    for r in prange(states.shape[0]):
+        log_state(states[r], 0, h, controls[r], out[r], 0)
+        _, first_kinematic[r] = run_steps(states[r], 0, n, h, models[r], params[r], controls[r],
+                                          min_speed[r], steps_per_log, out[r], 1)
+
+
+def new_log(n_rows: int) -> np.ndarray:
+    return np.empty((n_rows, N_LOG), dtype=np.float64)

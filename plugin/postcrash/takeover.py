@@ -1,0 +1,125 @@
+"""The one simulator-agnostic object between a host and the physics.
+
+Built from the ego's state at the impact, it advances by one host step at a time
+(``host_dt / substep`` RK4 sub-steps in the compiled kernel), returns the new pose, and keeps
+the trajectory log and the recovery metrics against the reference path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from postcrash import integrate
+from postcrash.control import RecoveryLaw
+from postcrash.metrics import Thresholds, as_record, recovery_metrics
+from postcrash.models import MODEL_IDS
+from postcrash.path import ReferencePath
+from postcrash.vehicle import VehicleParams
+
+STATUS_OK = "ok"
+STATUS_LOW_SPEED = "low_speed"  # the kinematic model took over below min_speed (DESIGN §3.5)
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """Body velocities and CG pose in the world frame (DESIGN §2)."""
+
+    vx: float
+    vy: float
+    wz: float
+    x: float
+    y: float
+    psi: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.vx, self.vy, self.wz, self.x, self.y, self.psi], dtype=np.float64)
+
+
+def steps_in(interval: float, substep: float, what: str) -> int:
+    """How many sub-steps make ``interval``; it must be a whole number of them."""
+    n = round(interval / substep)
+    if n < 1 or not math.isclose(n * substep, interval, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"{what} = {interval} s is not a whole number of {substep} s sub-steps")
+    return n
+
+
+class Takeover:
+    def __init__(self, *, vehicle: VehicleParams, model: str, law: RecoveryLaw,
+                 start: EgoState, substep: float, log_interval: float, duration: float,
+                 reference: ReferencePath, thresholds: Thresholds = Thresholds(),
+                 min_speed: float = 1.0) -> None:
+        self._model = MODEL_IDS[model]
+        self._params = vehicle.as_array()
+        self._control = law.as_array(vehicle.k_d, start.vx)
+        self._state = start.as_array()
+        self._h = substep
+        self._steps_per_log = steps_in(log_interval, substep, "log_interval")
+        self._min_speed = min_speed
+        self._reference = reference
+        self._thresholds = thresholds
+        self.duration = duration
+        self._k = 0
+        self._first_kinematic = -1
+        self._log = integrate.new_log(round(duration / log_interval) + 1)
+        integrate.log_state(self._state, 0, self._h, self._control, self._log, 0)
+        self._rows = 1
+
+    @property
+    def t(self) -> float:
+        """Seconds since the impact."""
+        return self._k * self._h
+
+    @property
+    def finished(self) -> bool:
+        """The recovery duration is over."""
+        return self.t >= self.duration - 0.5 * self._h
+
+    @property
+    def state(self) -> EgoState:
+        return EgoState(*(float(v) for v in self._state))
+
+    def advance(self, host_dt: float) -> EgoState:
+        """Integrate one host step and return the state at its end."""
+        n = steps_in(host_dt, self._h, "the host step")
+        self._grow_log(self._rows + n // self._steps_per_log + 1)
+        self._rows, first_kinematic = integrate.run_steps(
+            self._state, self._k, n, self._h, self._model, self._params, self._control,
+            self._min_speed, self._steps_per_log, self._log, self._rows)
+        if self._first_kinematic < 0 and first_kinematic >= 0:
+            self._first_kinematic = first_kinematic
+        self._k += n
+        return self.state
+
+    def _grow_log(self, rows: int) -> None:
+        if rows > len(self._log):
+            grown = integrate.new_log(max(rows, 2 * len(self._log)))
+            grown[: self._rows] = self._log[: self._rows]
+            self._log = grown
+
+    @property
+    def status(self) -> str:
+        return STATUS_LOW_SPEED if self._first_kinematic >= 0 else STATUS_OK
+
+    @property
+    def kinematic_from_s(self) -> float | None:
+        return None if self._first_kinematic < 0 else self._first_kinematic * self._h
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The log, one row per log_interval from t = 0 (DESIGN §5 columns)."""
+        log = self._log[: self._rows]
+        columns = {name: log[:, i].copy() for i, name in enumerate(integrate.LOG_NAMES)}
+        columns["lateral_error"], columns["heading_error"] = self._reference.errors(
+            columns["x"], columns["y"], columns["psi"])
+        return columns
+
+    def metrics(self) -> dict[str, object]:
+        tr = self.trajectory()
+        record = as_record(recovery_metrics(
+            tr["t"], tr["vx"], tr["vy"], tr["wz"], tr["steer"], tr["force"],
+            tr["lateral_error"], tr["heading_error"], self._thresholds))
+        record["status"] = self.status
+        record["kinematic_from_s"] = self.kinematic_from_s
+        return record
