@@ -1,0 +1,94 @@
+"""The ``postcrash`` command line: run, check, paper."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+
+from postcrash.errors import InputError
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="postcrash", description="Post-collision recovery of an ego vehicle: the paper's "
+        "generalized single-track model and heuristic recovery law.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sets = {"action": "append", "default": [], "metavar": "SECTION.KEY=VALUE",
+            "help": "override a scenario key; the value is read as TOML (repeatable)"}
+
+    run = sub.add_parser("run", help="run one scenario and write its run folder")
+    run.add_argument("scenario", type=Path)
+    run.add_argument("-o", "--output", type=Path, required=True, help="run folder to write")
+    run.add_argument("--set", dest="sets", **sets)
+
+    check = sub.add_parser("check", help="validate a scenario without running it")
+    check.add_argument("scenario", type=Path)
+    check.add_argument("--set", dest="sets", **sets)
+
+    paper = sub.add_parser("paper", help="reproduce the paper's Cases 1 and 2 (Figs. 2-6)")
+    paper.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse exits 2 on bad usage already, 0 for --help
+        return int(e.code or 0)
+    try:
+        return _dispatch(args)
+    except InputError as e:
+        print(f"postcrash: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("postcrash: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        traceback.print_exc()
+        print("postcrash: internal failure (the traceback above); nothing was written",
+              file=sys.stderr)
+        return EXIT_FAILURE
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    # Imported here so that `postcrash --help` and bad usage answer without compiling kernels.
+    from postcrash.scenario import load_scenario
+
+    if args.command == "check":
+        scenario = load_scenario(args.scenario, args.sets)
+        print(f"{args.scenario}: ok: {scenario.name!r}, backend {scenario.backend}, "
+              f"{scenario.duration:g} s at {scenario.substep:g} s sub-steps")
+        return EXIT_OK
+    if args.command == "run":
+        from postcrash.runner import run_to
+
+        scenario = load_scenario(args.scenario, args.sets)
+        result = run_to(scenario, args.output)
+        m = result.metrics
+        ttr = m["time_to_recovery_s"]
+        print(f"{scenario.name}: recovered {'yes' if m['recovered'] else 'no'}"
+              + (f" after {ttr:.2f} s" if ttr is not None else "")
+              + f", peak lateral deviation {m['peak_lateral_deviation_m']:.3f} m, "
+              f"status {m['status']} -> {args.output}")
+        return EXIT_OK
+    if args.command == "paper":
+        from postcrash.paper import reproduce
+
+        for result in reproduce(args.output):
+            m = result.metrics
+            print(f"{result.scenario.name:42s} recovered {'yes' if m['recovered'] else 'no ':3s} "
+                  f"peak |e_y| {m['peak_lateral_deviation_m']:7.3f} m  "
+                  f"final e_y {m['final_lateral_error_m']:8.3f} m")
+        print(f"figures, metrics.md and runs/ -> {args.output}")
+        return EXIT_OK
+    raise AssertionError(args.command)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
