@@ -55,7 +55,8 @@ def reproduce(target: Path) -> list[RunResult]:
     for case in CASES:
         for model in MODELS:
             for controlled in (True, False):
-                runs[case, model, controlled] = run_scenario(paper_scenario(case, model, controlled))
+                scenario = paper_scenario(case, model, controlled)
+                runs[case, model, controlled] = run_scenario(scenario)
     with output_dir(target) as folder:
         for (case, model, controlled), result in runs.items():
             run_folder = folder / "runs" / scenario_name(case, model, controlled)

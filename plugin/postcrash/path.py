@@ -35,7 +35,8 @@ class ReferencePath:
         """A straight line through (x0, y0) along ``heading``; the paper's path is Y = 0."""
         return cls(np.array([[x0, y0], [x0 + np.cos(heading), y0 + np.sin(heading)]]))
 
-    def errors(self, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def errors(self, x: np.ndarray, y: np.ndarray,
+               psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lateral error, heading error) of CG positions and yaws against the path.
 
         The lateral error is the signed distance to the nearest point of the path, left of the

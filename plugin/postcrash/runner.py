@@ -51,7 +51,8 @@ def write_run(result: RunResult, folder: Path) -> None:
     sc = result.scenario
     write_json(folder / "scenario.json", {
         **sc.model_dump(mode="json"),
-        "resolved": {"vehicle": sc.vehicle.params().to_dict(), "control": sc.control.law().to_dict()},
+        "resolved": {"vehicle": sc.vehicle.params().to_dict(),
+                     "control": sc.control.law().to_dict()},
     })
 
 

@@ -19,6 +19,7 @@ from postcrash.models import MODEL_IDS
 from postcrash.path import ReferencePath
 from postcrash.vehicle import VehicleParams
 
+DEFAULT_THRESHOLDS = Thresholds()
 STATUS_OK = "ok"
 STATUS_LOW_SPEED = "low_speed"  # the kinematic model took over below min_speed (DESIGN §3.5)
 
@@ -49,7 +50,7 @@ def steps_in(interval: float, substep: float, what: str) -> int:
 class Takeover:
     def __init__(self, *, vehicle: VehicleParams, model: str, law: RecoveryLaw,
                  start: EgoState, substep: float, log_interval: float, duration: float,
-                 reference: ReferencePath, thresholds: Thresholds = Thresholds(),
+                 reference: ReferencePath, thresholds: Thresholds = DEFAULT_THRESHOLDS,
                  min_speed: float = 1.0) -> None:
         self._model = MODEL_IDS[model]
         self._params = vehicle.as_array()

@@ -49,7 +49,8 @@ _PAPER_K_D = 0.98
 
 PRESETS: dict[str, VehicleParams] = {
     # Table 1. lf, lr are not printed; lf = lr = 1.34 m makes the car neutral-steer
-    # (Cαf·lf = Cαr·lr), which is why Case 1 without control ends parallel to the track (DESIGN §3.2).
+    # (Cαf·lf = Cαr·lr), which is why Case 1 without control ends parallel to the track
+    # (DESIGN §3.2).
     "paper": VehicleParams(
         m=1750.0, iz=2350.0, lf=1.34, lr=1.34, c_af=12e4, c_ar=12e4,
         mu0=_PAPER_MU0, mu1=_PAPER_MU1, g=9.8, k_d=_PAPER_K_D,

@@ -1,0 +1,5 @@
+import sys
+
+from postcrash.cli import main
+
+sys.exit(main())

@@ -1,0 +1,92 @@
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from .conftest import SCENARIOS
+
+CASE1 = SCENARIOS / "paper_case1_generalized.toml"
+COLUMNS = ["t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force", "lateral_error",
+           "heading_error"]
+
+
+def test_run_writes_the_run_folder(cli, tmp_path):
+    out = tmp_path / "run"
+    r = cli("run", CASE1, "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert "recovered yes" in r.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["recovered"] is True and metrics["status"] == "ok"
+    table = pq.read_table(out / "trajectory.parquet")
+    assert table.column_names == COLUMNS
+    assert table.num_rows == 2001
+    t = table.column("t").to_numpy()
+    assert t[0] == 0.0 and t[-1] == pytest.approx(20.0)
+    assert json.loads((out / "scenario.json").read_text())["resolved"]["vehicle"]["lf"] == 1.34
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_run_replaces_an_old_folder_whole(cli, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "stale.txt").write_text("old")
+    r = cli("run", CASE1, "-o", out, "--set", "control.kind=none")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "stale.txt").exists()
+    assert json.loads((out / "metrics.json").read_text())["recovered"] is False
+
+
+def test_check_validates_without_writing(cli, tmp_path):
+    r = cli("check", CASE1, cwd=tmp_path)
+    assert r.returncode == 0 and "ok" in r.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("content", "sets", "needles"), [
+    ("[vehicle]\nm = -1750.0\n", [], ["vehicle.m", "-1750.0", "> 0"]),
+    ("[collision]\nvelocity = 3\n", [], ["collision.velocity", "unknown key"]),
+    ('[model]\nname = "bycicle"\n', [], ["model.name", "'bycicle'", "'generalized'"]),
+    ("", ["collision.vx0=0"], ["collision.vx0", "> 0", "--set"]),
+    ("[collision\nvx0 = 3\n", [], ["not valid TOML", "line 1"]),
+])
+def test_bad_input_exits_2_with_one_message_and_writes_nothing(cli, tmp_path, content, sets,
+                                                               needles):
+    scenario = tmp_path / "bad.toml"
+    scenario.write_text(content)
+    out = tmp_path / "out"
+    args = [a for s in sets for a in ("--set", s)]
+    r = cli("run", scenario, "-o", out, *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert str(scenario) in lines[0]
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_missing_scenario_file_exits_2(cli, tmp_path):
+    r = cli("run", tmp_path / "absent.toml", "-o", tmp_path / "out")
+    assert r.returncode == 2
+    assert "absent.toml: no such file" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_slow_run_with_strong_steering_stays_finite(cli, tmp_path):
+    out = tmp_path / "slow"
+    r = cli("run", CASE1, "-o", out, "--set", "collision.vx0=1.5", "--set", "control.a1_deg=25",
+            "--set", "control.k_dir=1.0", "--set", "control.a_c=-300")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "low_speed" and metrics["kinematic_from_s"] >= 0.0
+    table = pq.read_table(out / "trajectory.parquet")
+    for name in table.column_names:
+        assert np.all(np.isfinite(table.column(name).to_numpy())), name
+    assert metrics["max_steer_rad"] > 0.3
+
+
+def test_usage_errors_exit_2(cli):
+    assert cli("run").returncode == 2
+    assert cli("fly").returncode == 2
+    assert cli("--help").returncode == 0
