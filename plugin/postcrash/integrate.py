@@ -138,6 +138,8 @@ def run_steps(state, k0, n, h, model, params, control, min_speed, steps_per_log,
     first_kinematic = -1
     vx_floor = 0.5 * min_speed
     d, f = law(k0 * h, c)
+    # Steps left until the next log row: a countdown, not a modulo each step.
+    until_log = steps_per_log - k0 % steps_per_log
     for k in range(k0, k0 + n):
         ok = False
         if vx >= min_speed:
@@ -153,9 +155,11 @@ def run_steps(state, k0, n, h, model, params, control, min_speed, steps_per_log,
         vx, vy, wz = _flush(nvx), _flush(nvy), _flush(nwz)
         x, y, psi = _flush(nx), _flush(ny), _flush(npsi)
         d, f = nd, nf
-        if (k + 1) % steps_per_log == 0:
+        until_log -= 1
+        if until_log == 0:
             _log_row(out, row, (k + 1) * h, vx, vy, wz, x, y, psi, d, f)
             row += 1
+            until_log = steps_per_log
     state[0], state[1], state[2], state[3], state[4], state[5] = vx, vy, wz, x, y, psi
     return row, first_kinematic
 
