@@ -9,7 +9,9 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angle in (-π, π]; angles already there are returned unchanged, bit for bit."""
     a = np.asarray(a, dtype=np.float64)
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-    return np.where(np.abs(a) <= np.pi, a, wrapped)
+    # np.mod may round up to 2π, which would give -π: that angle is π.
+    wrapped = np.where(wrapped <= -np.pi, np.pi, wrapped)
+    return np.where((a > -np.pi) & (a <= np.pi), a, wrapped)
 
 
 class ReferencePath:
@@ -29,6 +31,13 @@ class ReferencePath:
         self._length = length[keep]
         self._dir = seg[keep] / self._length[:, None]
         self._heading = np.arctan2(self._dir[:, 1], self._dir[:, 0])
+        # Direction at each vertex between two segments: the bisector, for points nearest to it.
+        bisector = self._dir[:-1] + self._dir[1:]
+        norm = np.hypot(bisector[:, 0], bisector[:, 1])
+        reversal = norm < 1e-12
+        bisector[reversal] = self._dir[1:][reversal]
+        norm[reversal] = 1.0
+        self._vertex_dir = bisector / norm[:, None]
 
     @classmethod
     def straight(cls, x0: float = 0.0, y0: float = 0.0, heading: float = 0.0) -> ReferencePath:
@@ -55,7 +64,23 @@ class ReferencePath:
         lo[0], hi[-1] = -np.inf, np.inf
         beyond = np.clip(along, lo, hi) - along
         distance = np.hypot(lateral, beyond)
-        nearest = np.argmin(distance, axis=-1)[..., None]
-        lateral_error = np.take_along_axis(lateral, nearest, axis=-1)[..., 0]
-        heading = self._heading[nearest[..., 0]]
+        seg = np.argmin(distance, axis=-1)
+        pick = seg[..., None]
+        lateral_error = np.take_along_axis(lateral, pick, axis=-1)[..., 0]
+        heading = self._heading[seg]
+        # Nearest to a vertex (outside a corner): the distance to it, on the side given by the
+        # bisector there, and the bisector's direction.
+        beyond_seg = np.take_along_axis(beyond, pick, axis=-1)[..., 0]
+        at_vertex = beyond_seg != 0.0
+        if np.any(at_vertex):
+            # Past a segment's end or before its start; the path's two ends extend without
+            # limit, so the vertex is always an inner one, j in 1 .. segments - 1.
+            vertex = np.where(beyond_seg < 0.0, seg + 1, seg)
+            vdir = self._vertex_dir[np.clip(vertex - 1, 0, len(self._vertex_dir) - 1)]
+            px = x - self._start[np.clip(vertex, 0, len(self._start) - 1), 0]
+            py = y - self._start[np.clip(vertex, 0, len(self._start) - 1), 1]
+            side = np.where(vdir[..., 0] * py - vdir[..., 1] * px < 0.0, -1.0, 1.0)
+            corner_error = side * np.take_along_axis(distance, pick, axis=-1)[..., 0]
+            lateral_error = np.where(at_vertex, corner_error, lateral_error)
+            heading = np.where(at_vertex, np.arctan2(vdir[..., 1], vdir[..., 0]), heading)
         return lateral_error, wrap_angle(np.asarray(psi) - heading)
