@@ -56,6 +56,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILURE
 
 
+def _summary(name: str, m: dict) -> str:
+    if "recovered" not in m:
+        return f"{name}: status {m['status']}"
+    ttr = m["time_to_recovery_s"]
+    text = (f"{name}: recovered {'yes' if m['recovered'] else 'no'}"
+            + (f" after {ttr:.2f} s" if ttr is not None else "")
+            + f", peak lateral deviation {m['peak_lateral_deviation_m']:.3f} m")
+    if "secondary_collisions" in m:
+        text += f", secondary collisions {m['secondary_collisions']}"
+    return text + f", status {m['status']}"
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     # Imported here so that `postcrash --help` and bad usage answer without compiling kernels.
     from postcrash.scenario import load_scenario
@@ -69,13 +81,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         from postcrash.runner import run_to
 
         scenario = load_scenario(args.scenario, args.sets)
-        result = run_to(scenario, args.output)
-        m = result.metrics
-        ttr = m["time_to_recovery_s"]
-        print(f"{scenario.name}: recovered {'yes' if m['recovered'] else 'no'}"
-              + (f" after {ttr:.2f} s" if ttr is not None else "")
-              + f", peak lateral deviation {m['peak_lateral_deviation_m']:.3f} m, "
-              f"status {m['status']} -> {args.output}")
+        result = run_to(scenario, args.output, str(args.scenario))
+        print(_summary(scenario.name, result.metrics) + f" -> {args.output}")
         return EXIT_OK
     if args.command == "paper":
         from postcrash.paper import reproduce

@@ -70,3 +70,51 @@ def plot_paths(curves: Sequence[Curve], title: str, path: Path) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
+                  radius_m: float = 40.0) -> None:
+    """Top-down view of a SUMO run: the lanes, each struck vehicle's path, and the traces of the
+    vehicles that came within ``radius_m`` of it while postcrash drove it."""
+    import pyarrow.parquet as pq
+
+    fcd = pq.read_table(fcd_path, columns=["timestep_time", "vehicle_id", "vehicle_x",
+                                           "vehicle_y"]).to_pydict()
+    t = np.asarray(fcd["timestep_time"])
+    ids = np.asarray(fcd["vehicle_id"], dtype=object)
+    x, y = np.asarray(fcd["vehicle_x"]), np.asarray(fcd["vehicle_y"])
+    fig, ax = plt.subplots(figsize=(14, 4.5))
+    first = runs[0]
+    traj = first.takeover.trajectory()
+    x_lo, x_hi = float(traj["x"].min()) - 60.0, float(traj["x"].max()) + 60.0
+    for shape, width in first.road:
+        sx, sy = np.asarray(shape).T
+        ax.plot(sx, sy, color="0.75", lw=0.8, ls="--")
+        for side in (-0.5, 0.5):
+            ax.plot(sx, sy + side * width, color="0.4", lw=0.6)
+    for run in runs:
+        tr = run.takeover.trajectory()
+        t0, t1 = run.impact_time, run.impact_time + float(tr["t"][-1])
+        window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+        ego_rows = window & (ids == run.vid)
+        ego_t, ego_x, ego_y = t[ego_rows], x[ego_rows], y[ego_rows]
+        near: set[str] = set()
+        for vid in set(ids[window]) - {run.vid}:
+            rows = window & (ids == vid)
+            common = np.isin(t[rows], ego_t)
+            if not common.any():
+                continue
+            k = np.searchsorted(ego_t, t[rows][common])
+            d = np.hypot(x[rows][common] - ego_x[k], y[rows][common] - ego_y[k])
+            if d.min() <= radius_m:
+                near.add(vid)
+        for vid in sorted(near):
+            rows = window & (ids == vid)
+            ax.plot(x[rows], y[rows], lw=0.8, alpha=0.7)
+        ax.plot(tr["x"], tr["y"], color="red", lw=2.0, label=f"{run.vid} (CG, postcrash)")
+        ax.plot(tr["x"][0], tr["y"][0], "kx", ms=8, label=f"impact at {run.impact_time:g} s")
+    ax.plot([], [], color="C0", lw=0.8, label=f"vehicles within {radius_m:g} m (front bumper)")
+    ax.set_xlim(x_lo, x_hi)
+    ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{title}: top-down view, lanes and traces")
+    ax.legend(fontsize=8, loc="upper right")
+    _save(fig, path)

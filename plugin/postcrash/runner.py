@@ -3,7 +3,7 @@ paper reproduction and the batch runner all come here)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -15,39 +15,75 @@ from postcrash.takeover import EgoState, Takeover
 
 TRAJECTORY_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force",
                       "lateral_error", "heading_error")
+STATUS_NO_IMPACT = "no_impact"
 
 
 @dataclass
 class RunResult:
     scenario: Scenario
     metrics: dict[str, object]
-    trajectory: dict[str, np.ndarray]
+    trajectory: dict[str, np.ndarray] | None
+    # Host backends with several impacts: each struck vehicle's metrics and trajectory.
+    events: list[dict[str, object]] = field(default_factory=list)
+    trajectories: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
 def model_takeover(scenario: Scenario) -> Takeover:
-    """The model backend: the paper's set-up, on the path Y = 0 from x = y = ψ = 0."""
-    c = scenario.collision
+    """The model backend: the paper's set-up, on the path Y = 0 from x = y = ψ = 0. Without
+    the impact (``collision.enabled = false``) the car starts straight, vy = wz = 0."""
+    c = scenario.collision if not isinstance(scenario.collision, list) else scenario.collision[0]
+    vy0, wz0 = (c.vy0, c.wz0) if c.enabled else (0.0, 0.0)
     return Takeover(
         vehicle=scenario.vehicle.params(), model=scenario.model.name, law=scenario.control.law(),
-        start=EgoState(vx=c.vx0, vy=c.vy0, wz=c.wz0, x=0.0, y=0.0, psi=0.0),
+        start=EgoState(vx=c.vx0, vy=vy0, wz=wz0, x=0.0, y=0.0, psi=0.0),
         substep=scenario.substep, log_interval=scenario.log_interval,
         duration=scenario.duration, reference=ReferencePath.straight(),
         thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed)
 
 
-def run_scenario(scenario: Scenario) -> RunResult:
+def _columns(takeover: Takeover) -> dict[str, np.ndarray]:
+    trajectory = takeover.trajectory()
+    return {name: trajectory[name] for name in TRAJECTORY_COLUMNS}
+
+
+def run_scenario(scenario: Scenario, folder: Path | None = None,
+                 source: str = "scenario") -> RunResult:
+    """Run a scenario. Host backends write their own outputs into ``folder`` as they run;
+    ``source`` names the scenario file in error messages."""
+    if scenario.backend == "sumo":
+        return _run_sumo(scenario, folder, source)
     takeover = model_takeover(scenario)
     takeover.advance(scenario.duration)
-    trajectory = takeover.trajectory()
-    return RunResult(scenario, takeover.metrics(),
-                     {name: trajectory[name] for name in TRAJECTORY_COLUMNS})
+    return RunResult(scenario, takeover.metrics(), _columns(takeover))
+
+
+def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
+    from postcrash.sumo.run import run_sumo, ssm_min_ttc
+
+    runs = run_sumo(scenario, folder, source)
+    if not runs:
+        return RunResult(scenario, {"status": STATUS_NO_IMPACT, "events": []}, None)
+    events = [r.metrics(ssm_min_ttc(folder / "ssm.xml", r.vid, r.impact_time)) for r in runs]
+    trajectories = {r.vid: _columns(r.takeover) for r in runs}
+    primary = runs[0]
+    metrics = dict(events[0])
+    if len(events) > 1:
+        metrics["events"] = events
+    result = RunResult(scenario, metrics, trajectories[primary.vid], events, trajectories)
+    from postcrash.plots import plot_sumo_run
+
+    plot_sumo_run(folder / "fcd.parquet", runs, folder / "run.png", scenario.name)
+    return result
 
 
 def write_run(result: RunResult, folder: Path) -> None:
     """``metrics.json``, ``trajectory.parquet`` and ``scenario.json`` (as run, with the presets
-    resolved to their numbers)."""
+    resolved to their numbers); with several impacts, ``trajectory_<vehicle>.parquet`` too."""
     write_json(folder / "metrics.json", result.metrics)
-    write_table(folder / "trajectory.parquet", result.trajectory)
+    if result.trajectory is not None:
+        write_table(folder / "trajectory.parquet", result.trajectory)
+    for vid, trajectory in list(result.trajectories.items())[1:]:
+        write_table(folder / f"trajectory_{vid}.parquet", trajectory)
     sc = result.scenario
     write_json(folder / "scenario.json", {
         **sc.model_dump(mode="json"),
@@ -56,9 +92,9 @@ def write_run(result: RunResult, folder: Path) -> None:
     })
 
 
-def run_to(scenario: Scenario, target: Path) -> RunResult:
+def run_to(scenario: Scenario, target: Path, source: str = "scenario") -> RunResult:
     """Run and write the run folder at ``target``, all or nothing."""
-    result = run_scenario(scenario)
     with output_dir(target) as folder:
+        result = run_scenario(scenario, folder, source)
         write_run(result, folder)
     return result

@@ -8,10 +8,19 @@ from __future__ import annotations
 import math
 import re
 import tomllib
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from postcrash import control, vehicle
 from postcrash.control import RecoveryLaw
@@ -61,6 +70,36 @@ class CollisionSection(_Section):
     vy0: float = 0.0  # m/s
     wz0: float = 0.0  # rad/s
     time: NonNegative = 0.0  # s, host backends: simulation time of the impact
+    vehicle: str = "ego"  # host backends: the vehicle struck
+    enabled: bool = True  # false: the same scenario without the impact, as a baseline
+    handback: bool = True  # host backends: the host drives the ego again after `duration`
+
+
+class SumoSection(_Section):
+    network: str  # .net.xml, relative to the scenario file
+    routes: str | list[str]  # .rou.xml file(s), relative to the scenario file
+    step_length: Positive = 0.1  # s
+    lateral_resolution: Positive = 0.8  # m, sublane model: neighbours see the ego's offset
+    seed: Annotated[int, Field(ge=0)] = 42
+    end: Positive = 3600.0  # s, simulation end
+    gui: bool = False  # sumo-gui through TraCI (needs a display)
+    interface: Literal["libsumo", "traci"] = "libsumo"
+    cg_to_front: Positive | None = None  # m, CG to front bumper; default half the length
+    neighbour_radius: Positive = 100.0  # m, vehicles this close to the ego are watched
+    ssm_range: Positive = 50.0  # m, SSM device range
+
+    @field_validator("network", "routes")
+    @classmethod
+    def _existing(cls, value: str | list[str], info: ValidationInfo) -> str | list[str]:
+        base = Path((info.context or {}).get("base", "."))
+        paths = [value] if isinstance(value, str) else value
+        resolved = []
+        for p in paths:
+            full = (base / p).resolve()
+            if not full.is_file():
+                raise ValueError(f"|{p!r}|an existing file (looked for {full})")
+            resolved.append(str(full))
+        return resolved[0] if isinstance(value, str) else resolved
 
 
 _LAW_FIELDS = ("k_dir", "a1_deg", "k1", "tau0", "tau1", "tau2", "tau3", "a_c", "tau_c1", "tau_c2")
@@ -118,15 +157,22 @@ class MetricsSection(_Section):
 
 class Scenario(_Section):
     name: str = "scenario"
-    backend: Literal["model"] = "model"
+    backend: Literal["model", "sumo"] = "model"
     duration: Positive = 20.0  # s of recovery after the collision
     substep: Positive = 0.001  # s, RK4 step
     log_interval: Positive = 0.01  # s between trajectory rows
     vehicle: VehicleSection = VehicleSection()
     model: ModelSection = ModelSection()
-    collision: CollisionSection = CollisionSection()
+    # One impact, or a list of them ([[collision]]), one vehicle each.
+    collision: CollisionSection | list[CollisionSection] = CollisionSection()
     control: ControlSection = ControlSection(preset="paper-case1-generalized")
     metrics: MetricsSection = MetricsSection()
+    sumo: SumoSection | None = None
+
+    def collisions(self) -> list[CollisionSection]:
+        """The enabled impacts."""
+        events = self.collision if isinstance(self.collision, list) else [self.collision]
+        return [c for c in events if c.enabled]
 
     @model_validator(mode="after")
     def _steps_fit(self) -> Scenario:
@@ -138,7 +184,34 @@ class Scenario(_Section):
         if not _whole(self.duration, self.log_interval):
             raise ValueError(f"duration|{self.duration}|a whole number of log intervals "
                              f"({self.log_interval} s)")
+        if self.backend == "sumo":
+            self._check_sumo()
         return self
+
+    def _check_sumo(self) -> None:
+        if self.sumo is None:
+            raise ValueError("sumo|missing|a [sumo] section with network and routes")
+        step = self.sumo.step_length
+        if not _whole(step, self.substep):
+            raise ValueError(f"sumo.step_length|{step}|a whole number of substeps "
+                             f"({self.substep} s)")
+        events = self.collision if isinstance(self.collision, list) else [self.collision]
+        seen = set()
+        for i, event in enumerate(events):
+            key = "collision" if not isinstance(self.collision, list) else f"collision[{i}]"
+            if event.time >= self.sumo.end:
+                raise ValueError(f"{key}.time|{event.time}|a time before sumo.end "
+                                 f"({self.sumo.end} s)")
+            if not _whole_or_zero(event.time, step):
+                raise ValueError(f"{key}.time|{event.time}|a whole number of SUMO steps "
+                                 f"({step} s)")
+            if event.enabled and event.vehicle in seen:
+                raise ValueError(f"{key}.vehicle|{event.vehicle!r}|one impact per vehicle")
+            seen.add(event.vehicle)
+
+
+def _whole_or_zero(interval: float, step: float) -> bool:
+    return interval == 0.0 or _whole(interval, step)
 
 
 def _whole(interval: float, step: float) -> bool:
@@ -195,19 +268,27 @@ def load_scenario(path: str | Path, sets: list[str] = ()) -> Scenario:
     data = read_toml(path)
     data.setdefault("name", path.stem)
     apply_sets(data, list(sets), str(path))
-    return validate(data, str(path), bool(sets))
+    return validate(data, str(path), bool(sets), base=path.parent)
 
 
-def validate(data: dict, source: str, with_sets: bool = False) -> Scenario:
+def validate(data: dict, source: str, with_sets: bool = False,
+             base: Path = Path(".")) -> Scenario:
+    """Validate a scenario's data; relative file paths in it are relative to ``base``."""
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context={"base": str(base)})
     except ValidationError as e:
         where = f"{source} (with --set)" if with_sets else source
         raise InputError(_describe(e.errors()[0], data, where)) from None
 
 
 def _describe(err: dict, data: dict, source: str) -> str:
-    loc = [str(p) for p in err["loc"] if not isinstance(p, int)]
+    # A union's branch names itself in the location ("CollisionSection", "list[...]"): drop it.
+    loc: list[str] = []
+    for part in err["loc"]:
+        if isinstance(part, int):
+            loc[-1] += f"[{part}]"
+        elif not (part.endswith("Section") or part.startswith("list[")):
+            loc.append(part)
     if err["type"] == "value_error":
         # Our own checks: "key|value|expected", the key relative to the section that raised.
         key, value, expected = str(err["ctx"]["error"]).split("|", 2)
@@ -225,7 +306,12 @@ def _describe(err: dict, data: dict, source: str) -> str:
 def _section_model(loc: list[str]) -> type[BaseModel]:
     model: type[BaseModel] = Scenario
     for part in loc:
-        model = model.model_fields[part].annotation
+        annotation = model.model_fields[part.split("[")[0]].annotation
+        # A section may be optional or a list of sections: take the section class.
+        candidates = [annotation, *typing.get_args(annotation)]
+        candidates += [a for c in list(candidates) for a in typing.get_args(c)]
+        model = next(c for c in candidates
+                     if isinstance(c, type) and issubclass(c, BaseModel))
     return model
 
 

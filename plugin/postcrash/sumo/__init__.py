@@ -1,0 +1,1 @@
+"""The SUMO host: libsumo by default, TraCI for sumo-gui."""
