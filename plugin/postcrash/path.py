@@ -29,6 +29,8 @@ class ReferencePath:
             raise ValueError("a reference path needs two distinct points")
         self._start = pts[:-1][keep]
         self._length = length[keep]
+        self._station0 = np.concatenate([[0.0], np.cumsum(self._length)[:-1]])
+        self.length = float(self._length.sum())
         self._dir = seg[keep] / self._length[:, None]
         self._heading = np.arctan2(self._dir[:, 1], self._dir[:, 0])
         # Direction at each vertex between two segments: the bisector, for points nearest to it.
@@ -43,6 +45,18 @@ class ReferencePath:
     def straight(cls, x0: float = 0.0, y0: float = 0.0, heading: float = 0.0) -> ReferencePath:
         """A straight line through (x0, y0) along ``heading``; the paper's path is Y = 0."""
         return cls(np.array([[x0, y0], [x0 + np.cos(heading), y0 + np.sin(heading)]]))
+
+    def station(self, x: float, y: float) -> float:
+        """Distance along the path of the nearest point to (x, y); below 0 before its start and
+        beyond ``length`` past its end (the ends extend along the first and last segments)."""
+        rx, ry = x - self._start[:, 0], y - self._start[:, 1]
+        along = rx * self._dir[:, 0] + ry * self._dir[:, 1]
+        lateral = self._dir[:, 0] * ry - self._dir[:, 1] * rx
+        lo = np.zeros_like(self._length)
+        hi = self._length.copy()
+        lo[0], hi[-1] = -np.inf, np.inf
+        seg = int(np.argmin(np.hypot(lateral, np.clip(along, lo, hi) - along)))
+        return float(self._station0[seg] + np.clip(along[seg], lo[seg], hi[seg]))
 
     def errors(self, x: np.ndarray, y: np.ndarray,
                psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

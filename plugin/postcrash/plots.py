@@ -76,13 +76,17 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
                   radius_m: float = 40.0) -> None:
     """Top-down view of a SUMO run: the lanes, each struck vehicle's path, and the traces of the
     vehicles that came within ``radius_m`` of it while postcrash drove it."""
+    import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     fcd = pq.read_table(fcd_path, columns=["timestep_time", "vehicle_id", "vehicle_x",
-                                           "vehicle_y"]).to_pydict()
-    t = np.asarray(fcd["timestep_time"])
+                                           "vehicle_y"])
+    # A time step without vehicles is a row of nulls but for the time.
+    fcd = fcd.filter(pc.is_valid(fcd["vehicle_id"])).to_pydict()
+    t = np.asarray(fcd["timestep_time"], dtype=np.float64)
     ids = np.asarray(fcd["vehicle_id"], dtype=object)
-    x, y = np.asarray(fcd["vehicle_x"]), np.asarray(fcd["vehicle_y"])
+    x = np.asarray(fcd["vehicle_x"], dtype=np.float64)
+    y = np.asarray(fcd["vehicle_y"], dtype=np.float64)
     fig, ax = plt.subplots(figsize=(14, 4.5))
     first = runs[0]
     traj = first.takeover.trajectory()

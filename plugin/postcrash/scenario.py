@@ -291,8 +291,8 @@ def _describe(err: dict, data: dict, source: str) -> str:
             loc.append(part)
     if err["type"] == "value_error":
         # Our own checks: "key|value|expected", the key relative to the section that raised.
-        key, value, expected = str(err["ctx"]["error"]).split("|", 2)
-        return f"{source}: {'.'.join([*loc, key])} = {value}: expected {expected}"
+        key, value, expected = err["msg"].removeprefix("Value error, ").split("|", 2)
+        return f"{source}: {'.'.join([*loc, key] if key else loc)} = {value}: expected {expected}"
     key = ".".join(loc)
     if err["type"] == "extra_forbidden":
         section = _section_model(loc[:-1])

@@ -95,6 +95,7 @@ class EgoRun:
         self.lane_change_mode = v.getLaneChangeMode(self.vid)
         v.setSpeedMode(self.vid, 0)
         v.setLaneChangeMode(self.vid, 0)
+        self.neighbour_radius = s.neighbour_radius
         v.subscribeContext(self.vid, tc.CMD_GET_VEHICLE_VARIABLE, s.neighbour_radius,
                            _NEIGHBOUR_VARS)
         self.step_length = s.step_length
@@ -104,6 +105,7 @@ class EgoRun:
         self.status: str | None = None
         self.final_lane: str | None = None
         self.neighbourhood = Neighbourhood()
+        self._lanes: dict[str, tuple[ReferencePath | None, bool]] = {}
 
     def ego_box(self):
         if self.driving:
@@ -131,6 +133,21 @@ class EgoRun:
             off_left = left.errors([st.x], [st.y], [st.psi])[0][0] > half_left
             if off_right or off_left:
                 self._gone(STATUS_LEFT_ROAD)
+            elif self._past_a_dead_end(st.x, st.y):
+                self._gone(STATUS_LEFT_NETWORK)
+
+    def _past_a_dead_end(self, x: float, y: float) -> bool:
+        """SUMO keeps a moved vehicle on its last lane wherever it is put, so the end of the
+        network is ours to see: the CG past the end of a lane that leads nowhere."""
+        lane = self.sim.vehicle.getLaneID(self.vid)
+        if lane not in self._lanes:
+            shape = ReferencePath(self.sim.lane.getShape(lane)) if lane else None
+            leads_on = bool(lane) and bool(self.sim.lane.getLinks(lane))
+            self._lanes[lane] = (shape, leads_on)
+        shape, leads_on = self._lanes[lane]
+        if shape is None:
+            return True
+        return not leads_on and shape.station(x, y) > shape.length
 
     def drive(self) -> None:
         """Advance the model by one SUMO step and place the ego for the next one."""
@@ -162,7 +179,11 @@ class EgoRun:
         self.driving = False
         self.present = False
         if self.vid in self.sim.vehicle.getIDList():
+            # Off the road it is out of the traffic: take it out of SUMO (and its subscription,
+            # which SUMO would otherwise fail to serve next step).
             self.final_lane = self.sim.vehicle.getLaneID(self.vid)
+            self.sim.vehicle.unsubscribeContext(self.vid, tc.CMD_GET_VEHICLE_VARIABLE,
+                                                self.neighbour_radius)
             self.sim.vehicle.remove(self.vid)
 
     def finish(self) -> None:

@@ -1,0 +1,169 @@
+"""The SUMO host end to end, with real SUMO (libsumo): takeover, traffic reaction, faults."""
+
+import json
+import math
+
+import numpy as np
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+
+from postcrash.scenario import load_scenario
+from postcrash.sumo.frames import to_sumo
+
+from ..conftest import SCENARIOS, run_cli
+from .conftest import write_scenario
+
+STEP = 0.1
+
+
+def fcd(folder):
+    return pq.read_table(folder / "fcd.parquet")
+
+
+def until(table, t):
+    return table.filter(pc.less_equal(table["timestep_time"], t + 1e-9))
+
+
+def rows_after(table, t):
+    d = table.filter(pc.greater(table["timestep_time"], t + 1e-9)).to_pydict()
+    return {(round(tt, 3), v): (x, y, s) for tt, v, x, y, s in
+            zip(d["timestep_time"], d["vehicle_id"], d["vehicle_x"], d["vehicle_y"],
+                d["vehicle_speed"], strict=True)}
+
+
+@pytest.fixture(scope="module", params=["sumo_case1", "sumo_case2"])
+def impact_and_baseline(request, tmp_path_factory):
+    """The scenario with the impact (A) and the very same one without it (B)."""
+    tmp = tmp_path_factory.mktemp(request.param)
+    scenario = SCENARIOS / f"{request.param}.toml"
+    a, b = tmp / "A", tmp / "B"
+    ra = run_cli("run", scenario, "-o", a)
+    rb = run_cli("run", scenario, "-o", b, "--set", "collision.enabled=false")
+    assert ra.returncode == 0, ra.stderr
+    assert rb.returncode == 0, rb.stderr
+    return load_scenario(scenario), a, b
+
+
+def test_the_ego_is_pushed_off_and_recovers(impact_and_baseline):
+    _, a, _ = impact_and_baseline
+    metrics = json.loads((a / "metrics.json").read_text())
+    tr = pq.read_table(a / "trajectory.parquet").to_pydict()
+    e_y = np.asarray(tr["lateral_error"])
+    assert np.abs(e_y).max() >= 1.5
+    assert abs(e_y[-1]) <= 0.5
+    assert metrics["recovered"] is True
+    assert metrics["back_in_original_lane"] is True
+    for key in ("secondary_collisions", "min_gap_m", "max_neighbour_decel_mps2"):
+        assert metrics[key] is not None
+    assert metrics["max_neighbour_decel_mps2"] > 0.0
+    for name in ("fcd.parquet", "collisions.xml", "ssm.xml", "run.png", "scenario.json"):
+        assert (a / name).exists(), name
+
+
+def test_traffic_is_the_same_until_the_impact_and_reacts_after(impact_and_baseline):
+    scenario, a, b = impact_and_baseline
+    t_impact = scenario.collisions()[0].time
+    fa, fb = fcd(a), fcd(b)
+    assert until(fa, t_impact).equals(until(fb, t_impact))
+    after_a, after_b = rows_after(fa, t_impact), rows_after(fb, t_impact)
+    changed = {v for key, value in after_a.items() if (v := key[1]) != "ego"
+               and after_b.get(key) != value}
+    assert changed, "no vehicle other than the ego drove differently after the impact"
+
+
+def test_sumo_shows_the_ego_where_the_model_put_it(impact_and_baseline):
+    scenario, a, _ = impact_and_baseline
+    t_impact = scenario.collisions()[0].time
+    tr = pq.read_table(a / "trajectory.parquet").to_pydict()
+    t = np.asarray(tr["t"])
+    ego = fcd(a).filter(pc.equal(fcd(a)["vehicle_id"], "ego")).to_pydict()
+    by_time = {round(tt, 3): (x, y, ang, s) for tt, x, y, ang, s in zip(
+        ego["timestep_time"], ego["vehicle_x"], ego["vehicle_y"], ego["vehicle_angle"],
+        ego["vehicle_speed"], strict=True)}
+    half_length = 2.25
+    for k in range(0, round(scenario.duration / STEP) + 1):
+        i = int(np.argmin(np.abs(t - k * STEP)))
+        assert abs(t[i] - k * STEP) < 1e-9
+        xf, yf, angle = to_sumo(tr["x"][i], tr["y"][i], tr["psi"][i], half_length)
+        x, y, ang, _ = by_time[round(t_impact + k * STEP, 3)]
+        assert math.hypot(x - xf, y - yf) < 1e-6, k
+        assert abs((ang - angle + 180.0) % 360.0 - 180.0) < 1e-3, k
+    # No stall or speed glitch at the takeover: SUMO's speed is continuous through it.
+    speeds = [by_time[round(t_impact + k * STEP, 3)][3] for k in range(-5, 6)]
+    assert max(abs(np.diff(speeds))) < 0.5
+    assert min(speeds) > 25.0
+
+
+def test_a_staged_secondary_collision_is_counted(tmp_path, side_by_side):
+    into = write_scenario(tmp_path, side_by_side, vy0=15.0, name="into")
+    away = write_scenario(tmp_path, side_by_side, vy0=-15.0, name="away")
+    r_into = run_cli("run", into, "-o", tmp_path / "into")
+    r_away = run_cli("run", away, "-o", tmp_path / "away")
+    assert r_into.returncode == 0, r_into.stderr
+    assert r_away.returncode == 0, r_away.stderr
+    hit = json.loads((tmp_path / "into" / "metrics.json").read_text())
+    missed = json.loads((tmp_path / "away" / "metrics.json").read_text())
+    assert hit["secondary_collisions"] >= 1 and hit["min_gap_m"] == 0.0
+    assert missed["secondary_collisions"] == 0 and missed["min_gap_m"] > 0.5
+
+
+def test_leaving_the_road_completes_with_that_status(tmp_path, side_by_side):
+    scenario = write_scenario(tmp_path, side_by_side, vy0=-10.0, wz0=-0.35, kind="none",
+                              name="ditch")
+    r = run_cli("run", scenario, "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["status"] == "left_road" and metrics["recovered"] is False
+    table = pq.read_table(tmp_path / "out" / "trajectory.parquet")
+    for name in table.column_names:
+        assert np.all(np.isfinite(table.column(name).to_numpy())), name
+
+
+def test_leaving_the_network_completes_with_that_status(tmp_path, side_by_side):
+    # The ego is struck 60 m before the network's end and drives on past it.
+    scenario = write_scenario(tmp_path, side_by_side, vy0=1.0, time=30.0, kind="none",
+                              name="off_the_end")
+    r = run_cli("run", scenario, "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["status"] == "left_network"
+
+
+@pytest.mark.parametrize(("vehicle", "time", "needle"), [
+    ("ego", 0.5, "has not departed yet (depart = 2.0)"),
+    ("early", 20.0, "it arrived at"),
+    ("eg0", 10.0, "no such vehicle in the routes; did you mean 'ego'"),
+])
+def test_an_absent_vehicle_exits_2_and_writes_nothing(tmp_path, side_by_side, vehicle, time,
+                                                       needle):
+    scenario = write_scenario(tmp_path, side_by_side, vehicle=vehicle, time=time, name="absent")
+    r = run_cli("run", scenario, "-o", tmp_path / "out")
+    assert r.returncode == 2, r.stderr
+    message = r.stderr.strip().splitlines()[-1]
+    assert str(scenario) in message and f"collision.vehicle = {vehicle!r}" in message
+    assert needle in message, message
+    assert not (tmp_path / "out").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_bad_sumo_input_exits_2(tmp_path, side_by_side):
+    late = write_scenario(tmp_path, side_by_side, time=500.0, name="late")
+    r = run_cli("run", late, "-o", tmp_path / "out")
+    assert r.returncode == 2 and "collision.time = 500.0: expected a time before sumo.end" \
+        in r.stderr
+    missing = write_scenario(tmp_path, side_by_side, network="nowhere.net.xml", name="missing")
+    r = run_cli("run", missing, "-o", tmp_path / "out")
+    assert r.returncode == 2
+    assert "sumo.network = 'nowhere.net.xml': expected an existing file" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_gui_without_a_display_says_so(tmp_path, side_by_side, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    scenario = write_scenario(tmp_path, side_by_side, gui=True, name="gui")
+    r = run_cli("run", scenario, "-o", tmp_path / "out")
+    assert r.returncode == 2
+    assert "sumo.gui = true: expected a display" in r.stderr
+    assert not (tmp_path / "out").exists()
