@@ -167,3 +167,23 @@ def test_gui_without_a_display_says_so(tmp_path, side_by_side, monkeypatch):
     assert r.returncode == 2
     assert "sumo.gui = true: expected a display" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_several_impacts_in_one_run(tmp_path, side_by_side):
+    single = write_scenario(tmp_path, side_by_side, vy0=-5.0, name="two")
+    text = single.read_text().replace("[collision]\n", "[[collision]]\n")
+    text = text.replace("[control]", '[[collision]]\nvehicle = "buddy"\ntime = 12.0\nvy0 = 4.0\n'
+                        "wz0 = 0.1\n[control]")
+    single.write_text(text)
+    r = run_cli("run", single, "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    events = {e["vehicle"]: e for e in metrics["events"]}
+    assert set(events) == {"ego", "buddy"}
+    assert events["ego"]["impact_time_s"] == 10.0 and events["buddy"]["impact_time_s"] == 12.0
+    assert metrics["vehicle"] == "ego"
+    buddy = pq.read_table(tmp_path / "out" / "trajectory_buddy.parquet").to_pydict()
+    assert buddy["vy"][0] == 4.0 and buddy["wz"][0] == 0.1
+    assert max(buddy["lateral_error"]) > 0.2  # pushed left, off its lane centre
+    ego = pq.read_table(tmp_path / "out" / "trajectory.parquet").to_pydict()
+    assert min(ego["lateral_error"]) < -0.2  # pushed right
