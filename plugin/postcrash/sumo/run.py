@@ -28,6 +28,7 @@ from postcrash.takeover import EgoState, Takeover
 
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
+CONTACT_MERGE_S = 1.0
 
 _NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
                    tc.VAR_ACCELERATION]
@@ -39,24 +40,39 @@ class Neighbourhood:
 
     min_gap_m: float = math.inf
     max_decel_mps2: float = 0.0
-    episodes: int = 0  # contacts with another vehicle, each counted once while it lasts
-    touching: set[str] = field(default_factory=set)
+    # Contacts with another vehicle: (partner, time, x, y). One lasts while the two touch; a
+    # sideswipe that flickers in and out of contact within CONTACT_MERGE_S is still one.
+    contacts: list[tuple[str, float, float, float]] = field(default_factory=list)
+    last_touch: dict[str, float] = field(default_factory=dict)
 
-    def observe(self, ego_box, neighbours: dict, sumo_contacts: set[str]) -> None:
+    def observe(self, label: float, ego: tuple[float, float, float, float, float],
+                neighbours: dict, sumo_contacts: set[str]) -> None:
+        """One step: ego = (x, y, ψ, length, width) of its CG; neighbours as SUMO reports them."""
+        ex, ey, epsi, elength, ewidth = ego
+        ego_box = corners(ex, ey, epsi, elength, ewidth)
+        ego_radius = 0.5 * math.hypot(elength, ewidth)
         touching = set(sumo_contacts)
         for vid, v in neighbours.items():
             decel = -v[tc.VAR_ACCELERATION]
             if decel > self.max_decel_mps2:
                 self.max_decel_mps2 = decel
-            x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * v[tc.VAR_LENGTH])
-            box = corners(x, y, psi, v[tc.VAR_LENGTH], v[tc.VAR_WIDTH])
+            length, width = v[tc.VAR_LENGTH], v[tc.VAR_WIDTH]
+            x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
+            # The circles around both rectangles bound the gap from below: most neighbours
+            # are too far to matter and skip the exact test.
+            lower = math.hypot(x - ex, y - ey) - ego_radius - 0.5 * math.hypot(length, width)
+            if lower >= self.min_gap_m:
+                continue
+            box = corners(x, y, psi, length, width)
             if overlap(ego_box, box):
                 touching.add(vid)
                 self.min_gap_m = 0.0
-            elif self.min_gap_m > 0.0:
+            else:
                 self.min_gap_m = min(self.min_gap_m, gap(ego_box, box))
-        self.episodes += len(touching - self.touching)
-        self.touching = touching
+        for vid in sorted(touching):
+            if label - self.last_touch.get(vid, -math.inf) > CONTACT_MERGE_S:
+                self.contacts.append((vid, label, ex, ey))
+            self.last_touch[vid] = label
 
 
 class EgoRun:
@@ -107,15 +123,15 @@ class EgoRun:
         self.neighbourhood = Neighbourhood()
         self._lanes: dict[str, tuple[ReferencePath | None, bool]] = {}
 
-    def ego_box(self):
+    def ego_pose(self) -> tuple[float, float, float]:
+        """The CG pose: the model's while it drives, SUMO's after the handback."""
         if self.driving:
             st = self.takeover.state
-            return corners(st.x, st.y, st.psi, self.length, self.width)
-        x, y, psi = from_sumo(*self.sim.vehicle.getPosition(self.vid),
-                              self.sim.vehicle.getAngle(self.vid), 0.5 * self.length)
-        return corners(x, y, psi, self.length, self.width)
+            return st.x, st.y, st.psi
+        return from_sumo(*self.sim.vehicle.getPosition(self.vid),
+                         self.sim.vehicle.getAngle(self.vid), self.cg_to_front)
 
-    def observe(self, sumo_contacts: set[str]) -> None:
+    def observe(self, label: float, sumo_contacts: set[str]) -> None:
         """After a SUMO step: the traffic around the ego, and whether it is still on the road."""
         if not self.present:
             return
@@ -124,7 +140,8 @@ class EgoRun:
             return
         neighbours = dict(self.sim.vehicle.getContextSubscriptionResults(self.vid))
         neighbours.pop(self.vid, None)
-        self.neighbourhood.observe(self.ego_box(), neighbours, sumo_contacts)
+        self.neighbourhood.observe(label, (*self.ego_pose(), self.length, self.width),
+                                   neighbours, sumo_contacts)
         if self.driving:
             st = self.takeover.state
             right, half_right = self.right_lane
@@ -203,7 +220,9 @@ class EgoRun:
             "lane_at_impact": self.lane_at_impact,
             "lane_at_end": self.final_lane,
             "back_in_original_lane": self.final_lane == self.lane_at_impact,
-            "secondary_collisions": n.episodes,
+            "secondary_collisions": len(n.contacts),
+            "secondary_collision_events": [
+                {"vehicle": vid, "time_s": t, "x": x, "y": y} for vid, t, x, y in n.contacts],
             "min_gap_m": None if math.isinf(n.min_gap_m) else n.min_gap_m,
             "min_ttc_s": ssm_min_ttc,
             "max_neighbour_decel_mps2": n.max_decel_mps2,
@@ -231,16 +250,15 @@ def _loop(sim: ModuleType, scenario: Scenario, source: str) -> list[EgoRun]:
     watched = {e.vehicle for e in pending}
     arrived: dict[str, float] = {}
     runs: list[EgoRun] = []
-    step = 0
     while True:
         sim.simulationStep()
-        step += 1
-        label = (step - 1) * dt  # the time SUMO's outputs give the state now reported
+        # The time SUMO's outputs give the state now reported, on the grid of steps.
+        label = round(round((sim.simulation.getTime() - dt) / dt) * dt, 9)
         for vid in watched.intersection(sim.simulation.getArrivedIDList()):
             arrived.setdefault(vid, label)
         contacts = _sumo_contacts(sim, runs)
         for run in runs:
-            run.observe(contacts.get(run.vid, set()))
+            run.observe(label, contacts.get(run.vid, set()))
         while pending and pending[0].time <= label + 0.5 * dt:
             event = pending.pop(0)
             if event.vehicle not in sim.vehicle.getIDList():
