@@ -89,10 +89,11 @@ def test_sumo_shows_the_ego_where_the_model_put_it(impact_and_baseline):
         x, y, ang, _ = by_time[round(t_impact + k * STEP, 3)]
         assert math.hypot(x - xf, y - yf) < 1e-6, k
         assert abs((ang - angle + 180.0) % 360.0 - 180.0) < 1e-3, k
-    # No stall or speed glitch at the takeover: SUMO's speed is continuous through it.
-    speeds = [by_time[round(t_impact + k * STEP, 3)][3] for k in range(-5, 6)]
-    assert max(abs(np.diff(speeds))) < 0.5
-    assert min(speeds) > 25.0
+    # No stall or speed glitch at the takeover or the handback: SUMO's speed is continuous.
+    for t_switch in (t_impact, t_impact + scenario.duration):
+        speeds = [by_time[round(t_switch + k * STEP, 3)][3] for k in range(-5, 6)]
+        assert max(abs(np.diff(speeds))) < 0.5, (t_switch, speeds)
+        assert min(speeds) > 25.0
 
 
 def test_a_staged_secondary_collision_is_counted(tmp_path, side_by_side):

@@ -29,6 +29,7 @@ from postcrash.takeover import EgoState, Takeover
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
 CONTACT_MERGE_S = 1.0
+_UNBOUNDED_SPEED = 1e3  # m/s
 
 _NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
                    tc.VAR_ACCELERATION]
@@ -109,8 +110,11 @@ class EgoRun:
             thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed)
         self.speed_mode = v.getSpeedMode(self.vid)
         self.lane_change_mode = v.getLaneChangeMode(self.vid)
+        self.max_speed = v.getMaxSpeed(self.vid)
         v.setSpeedMode(self.vid, 0)
         v.setLaneChangeMode(self.vid, 0)
+        # SUMO caps the speed it reports at the vehicle's top speed; the model is not bound by it.
+        v.setMaxSpeed(self.vid, _UNBOUNDED_SPEED)
         self.neighbour_radius = s.neighbour_radius
         v.subscribeContext(self.vid, tc.CMD_GET_VEHICLE_VARIABLE, s.neighbour_radius,
                            _NEIGHBOUR_VARS)
@@ -173,11 +177,16 @@ class EgoRun:
         if self.handback and self.takeover.finished:
             self._hand_back()
             return
+        vx_before = self.takeover.state.vx
         st = self.takeover.advance(self.step_length)
         xf, yf, angle = to_sumo(st.x, st.y, st.psi, self.cg_to_front)
         try:
             # keepRoute=2: exactly here, off-lane too; the route is kept where possible.
             self.sim.vehicle.moveToXY(self.vid, "", -1, xf, yf, angle, keepRoute=2)
+            # moveToXY leaves SUMO's speed of the vehicle as it was; its followers brake for
+            # the speed SUMO reports, so report the model's (along the vehicle's heading).
+            self.sim.vehicle.setPreviousSpeed(self.vid, max(0.0, st.vx),
+                                              (st.vx - vx_before) / self.step_length)
         except self.sim.TraCIException:
             self._gone(STATUS_LEFT_NETWORK)
 
@@ -185,7 +194,11 @@ class EgoRun:
         """SUMO drives again, in the lane the ego is in, from its speed."""
         v = self.sim.vehicle
         self.final_lane = v.getLaneID(self.vid)
-        v.setPreviousSpeed(self.vid, max(0.0, self.takeover.state.vx))
+        speed = max(0.0, self.takeover.state.vx)
+        # The recovery law's force pulse may have taken it past its type's top speed; SUMO would
+        # brake hard down to it in one step. It keeps the speed it has.
+        v.setMaxSpeed(self.vid, max(self.max_speed, speed))
+        v.setPreviousSpeed(self.vid, speed)
         v.setSpeedMode(self.vid, self.speed_mode)
         v.setLaneChangeMode(self.vid, self.lane_change_mode)
         v.setSpeed(self.vid, -1.0)
