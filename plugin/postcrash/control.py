@@ -10,11 +10,13 @@ from numba import njit
 
 NONE = 0
 HEURISTIC = 1
-KIND_IDS = {"none": NONE, "heuristic": HEURISTIC}
+EXTERNAL = 2  # inputs set by the caller each host step (a learning agent), held over the step
+KIND_IDS = {"none": NONE, "heuristic": HEURISTIC, "external": EXTERNAL}
 
 # Positions in the float64 control vector the compiled kernels read (see ``RecoveryLaw.as_array``).
-KIND, K_DIR, A1_DEG, K1, TAU0, TAU1, TAU2, TAU3, A_C, TAU_C1, TAU_C2, F_I = range(12)
-N_CONTROL = 12
+KIND, K_DIR, A1_DEG, K1, TAU0, TAU1, TAU2, TAU3, A_C, TAU_C1, TAU_C2, F_I, STEER_IN, FORCE_IN = \
+    range(14)
+N_CONTROL = 14
 
 
 @dataclass(frozen=True)
@@ -83,11 +85,14 @@ def pulse(t, amplitude, t0, t1):
 def law(t, c):
     """(steering in rad, tractive force in N) at t s after the collision.
 
-    eq. 17 with A2 = K1·A1 (Table 2 lists K1, the equations use A2) and δ2 on eq. 14's window
-    [τ2, τ3) (eq. 15's reversed steps are a typo); eqs. 18-20 for the force.
+    "none": no steering, F_i. "external": the caller's steering and F_i plus its force.
+    "heuristic": eq. 17 with A2 = K1·A1 (Table 2 lists K1, the equations use A2) and δ2 on
+    eq. 14's window [τ2, τ3) (eq. 15's reversed steps are a typo); eqs. 18-20 for the force.
     """
     if c[KIND] == NONE:
         return 0.0, c[F_I]
+    if c[KIND] == EXTERNAL:
+        return c[STEER_IN], c[F_I] + c[FORCE_IN]
     a1 = c[A1_DEG]
     steer_deg = c[K_DIR] * (pulse(t, a1, c[TAU0], c[TAU1]) + pulse(t, c[K1] * a1, c[TAU2], c[TAU3]))
     force = c[F_I] + pulse(t, c[A_C], c[TAU_C1], c[TAU_C2])

@@ -119,7 +119,8 @@ def _params(a):
 
 @njit(cache=True, inline="always")
 def _control(a):
-    return a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11]
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
+            a[13])
 
 
 @njit(cache=True)

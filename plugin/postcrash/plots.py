@@ -117,7 +117,7 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
             ax.plot(x[rows], y[rows], lw=0.8, alpha=0.7)
         ax.plot(tr["x"], tr["y"], color="red", lw=2.0, label=f"{run.vid} (CG, postcrash)")
         ax.plot(tr["x"][0], tr["y"][0], "kx", ms=8, label=f"impact at {run.impact_time:g} s")
-        for k, (vid, t_contact, cx, cy) in enumerate(run.neighbourhood.contacts):
+        for k, (vid, t_contact, cx, cy) in enumerate(run.neighbourhood.contacts.contacts):
             ax.plot(cx, cy, "o", mfc="none", mec="k", ms=9,
                     label="secondary collision (ego CG)" if k == 0 else None)
             ax.annotate(f"{vid} {t_contact:.1f} s", (cx, cy), textcoords="offset points",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from postcrash import integrate
+from postcrash import control, integrate
 from postcrash.control import RecoveryLaw
 from postcrash.metrics import Thresholds, as_record, recovery_metrics
 from postcrash.models import MODEL_IDS
@@ -81,6 +81,16 @@ class Takeover:
     @property
     def state(self) -> EgoState:
         return EgoState(*(float(v) for v in self._state))
+
+    def set_input(self, steer_rad: float, extra_force_n: float) -> None:
+        """The inputs for the next host steps of an "external" law: steering, and tractive
+        force on top of F_i."""
+        self._control[control.STEER_IN] = steer_rad
+        self._control[control.FORCE_IN] = extra_force_n
+
+    @property
+    def initial_force_n(self) -> float:
+        return float(self._control[control.F_I])
 
     def advance(self, host_dt: float) -> EgoState:
         """Integrate one host step and return the state at its end."""

@@ -10,7 +10,6 @@ model reaches k·Δt after the impact is what the outputs label T + k·Δt.
 from __future__ import annotations
 
 import difflib
-import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,8 +17,8 @@ from types import ModuleType
 
 import traci.constants as tc
 
+from postcrash.contacts import ContactLog
 from postcrash.errors import InputError
-from postcrash.geometry import corners, gap, overlap
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario
 from postcrash.sumo import host
@@ -28,7 +27,6 @@ from postcrash.takeover import EgoState, Takeover
 
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
-CONTACT_MERGE_S = 1.0
 _UNBOUNDED_SPEED = 1e3  # m/s
 
 _NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
@@ -39,41 +37,19 @@ _NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
 class Neighbourhood:
     """What the traffic around one ego does from the impact on."""
 
-    min_gap_m: float = math.inf
+    contacts: ContactLog = field(default_factory=ContactLog)
     max_decel_mps2: float = 0.0
-    # Contacts with another vehicle: (partner, time, x, y). One lasts while the two touch; a
-    # sideswipe that flickers in and out of contact within CONTACT_MERGE_S is still one.
-    contacts: list[tuple[str, float, float, float]] = field(default_factory=list)
-    last_touch: dict[str, float] = field(default_factory=dict)
 
     def observe(self, label: float, ego: tuple[float, float, float, float, float],
                 neighbours: dict, sumo_contacts: set[str]) -> None:
         """One step: ego = (x, y, ψ, length, width) of its CG; neighbours as SUMO reports them."""
-        ex, ey, epsi, elength, ewidth = ego
-        ego_box = corners(ex, ey, epsi, elength, ewidth)
-        ego_radius = 0.5 * math.hypot(elength, ewidth)
-        touching = set(sumo_contacts)
+        others = []
         for vid, v in neighbours.items():
-            decel = -v[tc.VAR_ACCELERATION]
-            if decel > self.max_decel_mps2:
-                self.max_decel_mps2 = decel
-            length, width = v[tc.VAR_LENGTH], v[tc.VAR_WIDTH]
+            self.max_decel_mps2 = max(self.max_decel_mps2, -v[tc.VAR_ACCELERATION])
+            length = v[tc.VAR_LENGTH]
             x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
-            # The circles around both rectangles bound the gap from below: most neighbours
-            # are too far to matter and skip the exact test.
-            lower = math.hypot(x - ex, y - ey) - ego_radius - 0.5 * math.hypot(length, width)
-            if lower >= self.min_gap_m:
-                continue
-            box = corners(x, y, psi, length, width)
-            if overlap(ego_box, box):
-                touching.add(vid)
-                self.min_gap_m = 0.0
-            else:
-                self.min_gap_m = min(self.min_gap_m, gap(ego_box, box))
-        for vid in sorted(touching):
-            if label - self.last_touch.get(vid, -math.inf) > CONTACT_MERGE_S:
-                self.contacts.append((vid, label, ex, ey))
-            self.last_touch[vid] = label
+            others.append((vid, x, y, psi, length, v[tc.VAR_WIDTH]))
+        self.contacts.observe(label, ego, others, sumo_contacts)
 
 
 class EgoRun:
@@ -233,10 +209,7 @@ class EgoRun:
             "lane_at_impact": self.lane_at_impact,
             "lane_at_end": self.final_lane,
             "back_in_original_lane": self.final_lane == self.lane_at_impact,
-            "secondary_collisions": len(n.contacts),
-            "secondary_collision_events": [
-                {"vehicle": vid, "time_s": t, "x": x, "y": y} for vid, t, x, y in n.contacts],
-            "min_gap_m": None if math.isinf(n.min_gap_m) else n.min_gap_m,
+            **n.contacts.record(),
             "min_ttc_s": ssm_min_ttc,
             "max_neighbour_decel_mps2": n.max_decel_mps2,
         })
