@@ -30,6 +30,11 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("scenario", type=Path)
     check.add_argument("--set", dest="sets", **sets)
 
+    video = sub.add_parser("video", help="record a highway-env scenario as an MP4, headless")
+    video.add_argument("scenario", type=Path)
+    video.add_argument("-o", "--output", type=Path, required=True, help="the .mp4 to write")
+    video.add_argument("--set", dest="sets", **sets)
+
     paper = sub.add_parser("paper", help="reproduce the paper's Cases 1 and 2 (Figs. 2-6)")
     paper.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
     return parser
@@ -83,6 +88,19 @@ def _dispatch(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario, args.sets)
         result = run_to(scenario, args.output, str(args.scenario))
         print(_summary(scenario.name, result.metrics) + f" -> {args.output}")
+        return EXIT_OK
+    if args.command == "video":
+        scenario = load_scenario(args.scenario, args.sets)
+        if scenario.backend != "highway":
+            raise InputError(f"{args.scenario}: backend = {scenario.backend!r}: expected "
+                             "'highway' (videos are of highway-env scenarios)")
+        if args.output.suffix != ".mp4":
+            raise InputError(f"-o {args.output}: expected a file name ending in .mp4")
+        from postcrash.highway.run import record_video
+
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        frames, seconds = record_video(scenario, args.output)
+        print(f"{scenario.name}: {frames} frames, {seconds:.1f} s -> {args.output}")
         return EXIT_OK
     if args.command == "paper":
         from postcrash.paper import reproduce

@@ -52,6 +52,8 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
     ``source`` names the scenario file in error messages."""
     if scenario.backend == "sumo":
         return _run_sumo(scenario, folder, source)
+    if scenario.backend == "highway":
+        return _run_highway(scenario)
     takeover = model_takeover(scenario)
     takeover.advance(scenario.duration)
     return RunResult(scenario, takeover.metrics(), _columns(takeover))
@@ -74,6 +76,20 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
 
     plot_sumo_run(folder / "fcd.parquet", runs, folder / "run.png", scenario.name)
     return result
+
+
+def _run_highway(scenario: Scenario) -> RunResult:
+    from postcrash.highway.run import highway_section, make_env, run_episode
+
+    env = make_env(scenario)
+    try:
+        info = run_episode(env, highway_section(scenario).seed)
+        takeover = env.unwrapped.takeover
+    finally:
+        env.close()
+    if takeover is None:
+        return RunResult(scenario, {"status": STATUS_NO_IMPACT}, None)
+    return RunResult(scenario, info["recovery"], _columns(takeover))
 
 
 def write_run(result: RunResult, folder: Path) -> None:

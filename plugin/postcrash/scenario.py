@@ -155,9 +155,24 @@ class MetricsSection(_Section):
         return Thresholds(**dict(self))
 
 
+class HighwaySection(_Section):
+    """highway-env's highway, its config keys as highway-env names them."""
+
+    seed: Annotated[int, Field(ge=0)] = 0  # reset(seed=...): the traffic
+    lanes_count: Annotated[int, Field(ge=1)] = 3
+    vehicles_count: Annotated[int, Field(ge=0)] = 20
+    vehicles_density: Positive = 1.5
+    simulation_frequency: Annotated[int, Field(ge=1)] = 10  # Hz, a frame a video frame
+    policy_frequency: Annotated[int, Field(ge=1)] = 1  # Hz
+    initial_lane_id: Annotated[int, Field(ge=0)] = 1
+    ego_speed: Positive = 30.0  # m/s up to the impact
+    action_mode: Literal["heuristic", "agent"] = "heuristic"
+    config: dict[str, Any] = {}  # any other highway-env config key, passed on as it is
+
+
 class Scenario(_Section):
     name: str = "scenario"
-    backend: Literal["model", "sumo"] = "model"
+    backend: Literal["model", "sumo", "highway"] = "model"
     duration: Positive = 20.0  # s of recovery after the collision
     substep: Positive = 0.001  # s, RK4 step
     log_interval: Positive = 0.01  # s between trajectory rows
@@ -168,6 +183,7 @@ class Scenario(_Section):
     control: ControlSection = ControlSection(preset="paper-case1-generalized")
     metrics: MetricsSection = MetricsSection()
     sumo: SumoSection | None = None
+    highway: HighwaySection | None = None
 
     def collisions(self) -> list[CollisionSection]:
         """The enabled impacts."""
@@ -186,7 +202,24 @@ class Scenario(_Section):
                              f"({self.log_interval} s)")
         if self.backend == "sumo":
             self._check_sumo()
+        if self.backend == "highway":
+            self._check_highway()
         return self
+
+    def _check_highway(self) -> None:
+        hw = self.highway or HighwaySection()
+        frame = 1.0 / hw.simulation_frequency
+        if not _whole(frame, self.substep):
+            raise ValueError(f"highway.simulation_frequency|{hw.simulation_frequency}|a frame "
+                             f"(1 / frequency) of a whole number of substeps ({self.substep} s)")
+        if hw.simulation_frequency % hw.policy_frequency:
+            raise ValueError(f"highway.policy_frequency|{hw.policy_frequency}|a divisor of "
+                             f"simulation_frequency ({hw.simulation_frequency})")
+        if isinstance(self.collision, list):
+            raise ValueError("collision|a list|one impact: highway-env has one ego")
+        if not _whole_or_zero(self.collision.time, frame):
+            raise ValueError(f"collision.time|{self.collision.time}|a whole number of frames "
+                             f"({frame:g} s)")
 
     def _check_sumo(self) -> None:
         if self.sumo is None:

@@ -1,8 +1,9 @@
 """``postcrash/CollisionRecovery-v0``: post-collision recovery on highway-env's highway.
 
 The ego drives under highway-env's own control (its lane and speed controllers, in its lane at
-``ego_speed``) until the impact at ``collision.time``; from then on the shared Takeover object drives it, with RK4
-sub-steps inside every highway-env frame, and the IDM/MOBIL traffic reacts to where it is.
+``ego_speed``) until the impact at ``collision.time``; from then on the shared Takeover object
+drives it, with RK4 sub-steps inside every highway-env frame, and the IDM/MOBIL traffic reacts
+to where it is.
 A secondary collision is recorded, it does not end the episode or freeze the ego. At the end of
 an episode ``info["recovery"]`` holds the recovery metrics.
 
@@ -29,6 +30,7 @@ from highway_env.envs.highway_env import HighwayEnv
 from highway_env.road.lane import StraightLane
 from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.controller import ControlledVehicle
+from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 
 from postcrash.contacts import ContactLog
@@ -40,6 +42,7 @@ from postcrash.scenario import ControlSection, MetricsSection, ModelSection, Veh
 from postcrash.takeover import EgoState, Takeover, steps_in
 
 STATUS_LEFT_ROAD = "left_road"
+TAKEOVER_COLOR = (230, 120, 0)  # the ego while postcrash drives it
 _LANE_SAMPLE_M = 5.0  # spacing of the points of a lane's reference polyline
 
 
@@ -189,6 +192,7 @@ class CollisionRecoveryEnv(HighwayEnv):
                 # The ego: in its lane at ego_speed, under highway-env's control, until the impact.
                 ego = RecoveringVehicle(self.road, placed.position, placed.heading,
                                         placed.speed, target_speed=self.config["ego_speed"])
+                ego.color = VehicleGraphics.EGO_COLOR
                 self.controlled_vehicles = [ego]
                 self.road.vehicles.append(ego)
             else:
@@ -255,6 +259,7 @@ class CollisionRecoveryEnv(HighwayEnv):
             duration=self.config["recovery_duration"], reference=self.reference,
             thresholds=self._thresholds, min_speed=self._model.min_speed)
         ego.takeover = self.takeover
+        ego.color = TAKEOVER_COLOR
         self.impact_time = self.frame / self.config["simulation_frequency"]
 
     def _lane_path(self, lane_index) -> ReferencePath:

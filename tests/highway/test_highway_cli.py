@@ -1,0 +1,69 @@
+"""postcrash run and postcrash video on the highway-env scenarios, as a user runs them."""
+
+import json
+
+import imageio.v2 as imageio
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from postcrash.scenario import load_scenario
+
+from ..conftest import SCENARIOS, run_cli
+
+LANE_HALF_WIDTH_M = 2.0  # highway-env's lanes are 4 m wide
+
+
+@pytest.mark.parametrize("case", ["highway_case1", "highway_case2"])
+def test_run_pushes_the_ego_off_and_it_recovers(tmp_path, case):
+    r = run_cli("run", SCENARIOS / f"{case}.toml", "-o", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    e_y = np.asarray(pq.read_table(tmp_path / "run" / "trajectory.parquet")
+                     .column("lateral_error").to_numpy())
+    assert np.abs(e_y).max() >= 1.5 and abs(e_y[-1]) <= 0.5
+    assert metrics["recovered"] is True
+    assert metrics["vx0_mps"] == pytest.approx(30.0, abs=0.05)
+    assert metrics["back_in_original_lane"] is True
+
+
+def test_video_shows_the_whole_episode(tmp_path):
+    scenario = SCENARIOS / "highway_case1.toml"
+    out = tmp_path / "out.mp4"
+    r = run_cli("video", scenario, "-o", out)
+    assert r.returncode == 0, r.stderr
+    s = load_scenario(scenario)
+    episode_s = s.collision.time + s.duration
+    fps = s.highway.simulation_frequency
+    reader = imageio.get_reader(out)
+    assert reader.get_meta_data()["fps"] == fps
+    # None blank: every frame shows the road and vehicles, not one flat colour.
+    spread = [float(frame.std()) for frame in reader]
+    reader.close()
+    assert len(spread) >= episode_s * fps
+    assert min(spread) > 5.0  # a blank frame is one flat colour, std 0
+    # The ego leaves its lane and comes back in the episode the video shows.
+    run = tmp_path / "run"
+    assert run_cli("run", scenario, "-o", run).returncode == 0
+    e_y = pq.read_table(run / "trajectory.parquet").column("lateral_error").to_numpy()
+    assert e_y.max() > LANE_HALF_WIDTH_M and abs(e_y[-1]) < 0.5
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.mp4")]
+
+
+def test_video_needs_a_highway_scenario(tmp_path):
+    r = run_cli("video", SCENARIOS / "paper_case1_generalized.toml", "-o", tmp_path / "x.mp4")
+    assert r.returncode == 2 and "expected 'highway'" in r.stderr
+    r = run_cli("video", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "x.avi")
+    assert r.returncode == 2 and ".mp4" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_highway_input_exits_2(tmp_path):
+    for sets, needle in [(["highway.simulation_frequency=7"], "highway.simulation_frequency"),
+                         (["highway.policy_frequency=3"], "highway.policy_frequency"),
+                         (["collision.time=5.05"], "collision.time"),
+                         (["highway.lanes"], "section.key=value")]:
+        args = [a for s in sets for a in ("--set", s)]
+        r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "o", *args)
+        assert r.returncode == 2 and needle in r.stderr, (sets, r.stderr)
+    assert list(tmp_path.iterdir()) == []

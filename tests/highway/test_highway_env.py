@@ -1,0 +1,162 @@
+"""The highway-env environment with real highway-env: gymnasium's checker, seeding, frames,
+traffic reaction, secondary collisions, agent mode."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import postcrash  # noqa: F401  (registers the environment)
+from postcrash.highway import ENV_ID
+from postcrash.highway.frames import from_highway, to_highway
+
+
+def make(render_mode=None, **config):
+    return gym.make(ENV_ID, config=config, render_mode=render_mode)
+
+
+def episode(env, seed, action=(0.0, 0.0), per_frame=None):
+    env.reset(seed=seed)
+    kinematics = []
+    while True:
+        obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
+        kinematics.append(obs["kinematics"])
+        if per_frame:
+            per_frame(env.unwrapped)
+        if terminated or truncated:
+            return np.array(kinematics), info
+
+
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_gymnasium_env_checker_passes(render_mode):
+    env = make(render_mode, recovery_duration=2.0, vehicles_count=8)
+    check_env(env.unwrapped, skip_render_check=render_mode is None)
+
+
+def test_registered_on_import_and_through_the_module_name():
+    assert ENV_ID in gym.registry
+    env = gym.make(f"postcrash:{ENV_ID}", config={"recovery_duration": 1.0})
+    assert env.unwrapped.spec.id == ENV_ID
+
+
+def test_same_seed_same_episode_other_seed_other_traffic():
+    env = make(recovery_duration=6.0)
+    a, info_a = episode(env, 11)
+    b, info_b = episode(env, 11)
+    c, _ = episode(env, 12)
+    np.testing.assert_array_equal(a, b)
+    assert info_a["recovery"] == info_b["recovery"]
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_frames_round_trip_and_mirror():
+    rng = np.random.default_rng(0)
+    for x, y, psi in rng.uniform(-100, 100, (50, 3)):
+        assert from_highway(*to_highway(x, y, psi)) == (x, y, psi)
+    # Left of travel in the world (+y) is up the screen in highway-env (-y).
+    assert to_highway(0.0, 1.0, 0.1) == (0.0, -1.0, -0.1)
+
+
+@pytest.mark.parametrize(("steer", "side"), [(0.5, 1.0), (-0.5, -1.0)])
+def test_a_left_steer_moves_the_ego_left(steer, side):
+    env = make(action_mode="agent", policy_frequency=10, recovery_duration=3.0,
+               collision={"time": 1.0, "vy0": 0.0, "wz0": 0.0, "enabled": True})
+    env.reset(seed=2)
+    ego = env.unwrapped.vehicle
+    for _ in range(10):  # up to the impact
+        env.step(np.zeros(2, dtype=np.float32))
+    y0 = ego.position[1]
+    for _ in range(10):
+        obs, *_ = env.step(np.array([steer, 0.0], dtype=np.float32))
+    e_y = obs["recovery"][0]
+    assert side * e_y > 0.1
+    assert side * (y0 - ego.position[1]) > 0.1  # highway-env's y grows to the right
+
+
+def test_a_follower_in_the_intruded_lane_brakes():
+    # Seed 3: a car 13 m behind the ego in the lane to its left, where the impact pushes it.
+    cfg = dict(policy_frequency=10, recovery_duration=10.0)
+
+    def speeds(enabled):
+        env = make(collision={"time": 5.0, "vy0": 20.0, "wz0": 0.0, "enabled": enabled}, **cfg)
+        env.reset(seed=3)
+        road = env.unwrapped.road
+        log = []
+        while True:
+            *_, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+            log.append([v.speed for v in road.vehicles])
+            if env.unwrapped.frame == 50:
+                ego = env.unwrapped.vehicle
+                lane0 = [i for i, v in enumerate(road.vehicles) if v is not ego
+                         and v.lane_index[2] == 0 and -30 < v.position[0] - ego.position[0] < 0]
+            if terminated or truncated:
+                return np.array(log), lane0
+
+    hit, followers = speeds(True)
+    calm, _ = speeds(False)
+    assert followers
+    slowed = [(calm[5:, i] - hit[5:, i]).max() for i in followers]
+    assert max(slowed) > 1.0
+
+
+def test_a_secondary_collision_is_counted_and_the_episode_goes_on():
+    env = make(policy_frequency=10, recovery_duration=8.0,
+               collision={"time": 1.0, "vy0": 20.0, "wz0": 0.0, "enabled": True})
+    env.reset(seed=4)
+    u = env.unwrapped
+    ego = u.vehicle
+    # Stage it: a car right beside the ego in the lane to its left, at its speed.
+    other = next(v for v in u.road.vehicles if v is not ego)
+    other.position = ego.position + np.array([0.0, -4.0])
+    other.heading, other.speed, other.target_speed = ego.heading, ego.speed, ego.speed
+    other.on_state_update()
+    other.target_lane_index = other.lane_index  # it stays in that lane
+    other.enable_lane_change = False
+    steps, infos = 0, []
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        steps += 1
+        infos.append(info)
+        if terminated or truncated:
+            break
+    assert not terminated and truncated and steps == 90
+    recovery = infos[-1]["recovery"]
+    assert recovery["secondary_collisions"] >= 1 and recovery["min_gap_m"] == 0.0
+    assert infos[20]["secondary_collisions"] >= 1  # seen while it happened
+    # The ego was not frozen: it drove on at about its speed and recovered its lane.
+    assert recovery["min_speed_mps"] > 25.0
+    assert not ego.crashed
+
+
+def test_agent_mode_with_zero_action_is_no_control():
+    collision = {"time": 2.0, "vy0": 10.0, "wz0": 0.35, "enabled": True}
+    agent = make(action_mode="agent", collision=collision, recovery_duration=8.0)
+    none = make(collision=collision, recovery_duration=8.0,
+                control={"kind": "none", "preset": "paper-case2-generalized"})
+    _, info_agent = episode(agent, 5)
+    _, info_none = episode(none, 5)
+    ta = agent.unwrapped.takeover.trajectory()
+    tn = none.unwrapped.takeover.trajectory()
+    for key in ta:
+        np.testing.assert_array_equal(ta[key], tn[key], err_msg=key)
+    assert info_agent["recovery"] == info_none["recovery"]
+    assert info_none["recovery"]["recovered"] is False  # Case 2 drifts without control
+    # And the agent's steering does steer: a constant left action ends far left.
+    _, info_left = episode(agent, 5, action=(0.3, 0.0))
+    assert info_left["recovery"]["final_lateral_error_m"] > \
+        info_agent["recovery"]["final_lateral_error_m"] + 1.0
+
+
+def test_observation_holds_the_recovery_errors():
+    env = make(policy_frequency=10, recovery_duration=3.0,
+               collision={"time": 1.0, "vy0": 20.0, "wz0": 0.0, "enabled": True})
+    obs, _ = env.reset(seed=1)
+    assert obs["recovery"][2:].tolist() == [0.0, 0.0]
+    for _ in range(11):
+        obs, *_ = env.step(np.zeros(2, dtype=np.float32))
+    e_y, e_psi, vy, wz = obs["recovery"]
+    st = env.unwrapped.takeover.state
+    assert e_y > 0.5 and vy == pytest.approx(st.vy, rel=1e-6) and wz == pytest.approx(st.wz)
+    assert math.isfinite(e_psi)
