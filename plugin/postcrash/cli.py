@@ -35,6 +35,17 @@ def _parser() -> argparse.ArgumentParser:
     video.add_argument("-o", "--output", type=Path, required=True, help="the .mp4 to write")
     video.add_argument("--set", dest="sets", **sets)
 
+    batch = sub.add_parser("batch", help="run an experiment: many runs, locally or on Dask")
+    batch.add_argument("experiment", type=Path)
+    batch.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
+    batch.add_argument("--workers", type=int, default=1,
+                       help="processes (host backends), threads (model backend), or the "
+                       "LocalCluster's workers with --dask local")
+    batch.add_argument("--dask", metavar="ADDRESS|local",
+                       help="run on the Dask scheduler at tcp://HOST:PORT, or a LocalCluster")
+    batch.add_argument("--resume", action="store_true",
+                       help="finish an interrupted experiment in its folder")
+
     paper = sub.add_parser("paper", help="reproduce the paper's Cases 1 and 2 (Figs. 2-6)")
     paper.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
     return parser
@@ -101,6 +112,15 @@ def _dispatch(args: argparse.Namespace) -> int:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         frames, seconds = record_video(scenario, args.output)
         print(f"{scenario.name}: {frames} frames, {seconds:.1f} s -> {args.output}")
+        return EXIT_OK
+    if args.command == "batch":
+        from postcrash.batch import run_batch
+
+        s = run_batch(args.experiment, args.output, args.workers, args.dask, args.resume)
+        fraction = s["recovered_fraction"]
+        print(f"{s['runs']} runs ({s['errors']} errors), recovered "
+              + (f"{fraction:.1%}" if fraction is not None else "-")
+              + f", worst {s['worst_run_id']} -> {args.output}")
         return EXIT_OK
     if args.command == "paper":
         from postcrash.paper import reproduce

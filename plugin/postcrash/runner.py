@@ -28,14 +28,19 @@ class RunResult:
     trajectories: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
-def model_takeover(scenario: Scenario) -> Takeover:
-    """The model backend: the paper's set-up, on the path Y = 0 from x = y = ψ = 0. Without
+def model_start(scenario: Scenario) -> EgoState:
+    """The model backend's start: the paper's set-up, x = y = ψ = 0 on the path Y = 0. Without
     the impact (``collision.enabled = false``) the car starts straight, vy = wz = 0."""
     c = scenario.collision if not isinstance(scenario.collision, list) else scenario.collision[0]
     vy0, wz0 = (c.vy0, c.wz0) if c.enabled else (0.0, 0.0)
+    return EgoState(vx=c.vx0, vy=vy0, wz=wz0, x=0.0, y=0.0, psi=0.0)
+
+
+def model_takeover(scenario: Scenario) -> Takeover:
+    """The model backend's run, on the path Y = 0."""
     return Takeover(
         vehicle=scenario.vehicle.params(), model=scenario.model.name, law=scenario.control.law(),
-        start=EgoState(vx=c.vx0, vy=vy0, wz=wz0, x=0.0, y=0.0, psi=0.0),
+        start=model_start(scenario),
         substep=scenario.substep, log_interval=scenario.log_interval,
         duration=scenario.duration, reference=ReferencePath.straight(),
         thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed)

@@ -48,6 +48,7 @@ class VehicleSection(_Section):
     mu1: NonNegative | None = None
     g: Positive | None = None
     k_d: NonNegative | None = None
+    mass_scale: Positive = 1.0  # the mass (preset or m) times this: load variations
 
     @model_validator(mode="after")
     def _known_preset(self) -> VehicleSection:
@@ -56,8 +57,9 @@ class VehicleSection(_Section):
         return self
 
     def params(self) -> VehicleParams:
-        overrides = {k: v for k, v in self if k != "preset" and v is not None}
-        return vehicle.PRESETS[self.preset].with_overrides(**overrides)
+        overrides = {k: v for k, v in self if k not in ("preset", "mass_scale") and v is not None}
+        params = vehicle.PRESETS[self.preset].with_overrides(**overrides)
+        return params.with_overrides(m=params.m * self.mass_scale)
 
 
 class ModelSection(_Section):
@@ -81,6 +83,7 @@ class SumoSection(_Section):
     step_length: Positive = 0.1  # s
     lateral_resolution: Positive = 0.8  # m, sublane model: neighbours see the ego's offset
     seed: Annotated[int, Field(ge=0)] = 42
+    scale: Positive = 1.0  # SUMO's --scale: the routes' traffic times this
     end: Positive = 3600.0  # s, simulation end
     gui: bool = False  # sumo-gui through TraCI (needs a display)
     interface: Literal["libsumo", "traci"] = "libsumo"

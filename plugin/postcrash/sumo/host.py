@@ -53,6 +53,7 @@ def command(scenario: Scenario, folder: Path, watched: list[str], gui: bool) -> 
         "--step-length", repr(s.step_length),
         "--lateral-resolution", repr(s.lateral_resolution),
         "--seed", str(s.seed),
+        "--scale", repr(s.scale),
         "--end", repr(s.end),
         # A moved vehicle's collisions are only detected with "warn" ("none" disables them).
         "--collision.action", "warn",

@@ -1,0 +1,123 @@
+"""Where the runs execute: this process and a local process pool, or a Dask cluster.
+
+Every finished task hands its rows to ``on_rows`` at once, so they are stored as they finish.
+A worker process that dies takes only its runs in flight: a local pool is rebuilt and those
+runs go again (at most ``MAX_ATTEMPTS`` times each); Dask reschedules them itself.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from functools import partial
+
+from postcrash.batch.runs import Item, _error_row, run_host_item, run_model_chunk
+
+MAX_ATTEMPTS = 3
+
+
+@dataclass(frozen=True)
+class Task:
+    items: list[Item]
+
+    @property
+    def run_ids(self) -> list[str]:
+        return [run_id for _, run_id, _ in self.items]
+
+
+def tasks_for(items: list[Item], model: bool, chunk_size: int) -> list[Task]:
+    """Model-backend runs in chunks for the batch kernel; host-backend runs one a task."""
+    size = chunk_size if model else 1
+    return [Task(items[i:i + size]) for i in range(0, len(items), size)]
+
+
+def work(model: bool, source: str, base: str, keep: str | None,
+         threads: int | None) -> Callable[[Task], list[dict]]:
+    if model:
+        return partial(_model_task, source=source, base=base, threads=threads)
+    return partial(_host_task, source=source, base=base, keep=keep)
+
+
+def _model_task(task: Task, source: str, base: str, threads: int | None) -> list[dict]:
+    return run_model_chunk(task.items, source, base, threads)
+
+
+def _host_task(task: Task, source: str, base: str, keep: str | None) -> list[dict]:
+    return [run_host_item(item, source, base, keep) for item in task.items]
+
+
+def run_in_process(tasks: list[Task], fn, on_rows) -> None:
+    for task in tasks:
+        on_rows(fn(task))
+
+
+def run_in_pool(tasks: list[Task], fn, on_rows, workers: int) -> None:
+    """A pool of ``workers`` processes, each running one task at a time and reused."""
+    attempts = {id(t): 0 for t in tasks}
+    pending = list(tasks)
+    context = multiprocessing.get_context("spawn")
+    while pending:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+        futures = {}
+        try:
+            for task in pending:
+                attempts[id(task)] += 1
+                futures[pool.submit(fn, task)] = task
+            pending = []
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    task = futures.pop(future)
+                    try:
+                        on_rows(future.result())
+                    except BrokenProcessPool:
+                        pending.append(task)
+            pool.shutdown()
+        except BaseException:
+            _stop(pool)
+            raise
+        # A dead worker breaks the pool and every task in it: run them again, up to a limit.
+        for task in [t for t in pending if attempts[id(t)] >= MAX_ATTEMPTS]:
+            pending.remove(task)
+            on_rows([_error_row(i, rid, "a worker process died running it "
+                                f"{MAX_ATTEMPTS} times", 0.0) for i, rid, _ in task.items])
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now, its workers mid-run included (on Ctrl-C): the standard shutdown would
+    wait for the runs in flight."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in list(getattr(pool, "_processes", {}).values()):
+        process.terminate()
+
+
+def run_on_dask(tasks: list[Task], fn, on_rows, address: str, workers: int) -> None:
+    """``address`` "local" starts a LocalCluster of ``workers`` single-threaded processes;
+    otherwise the scheduler at that address (tcp://HOST:PORT)."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if address == "local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(address)
+    try:
+        futures = [client.submit(fn, task, pure=False, retries=MAX_ATTEMPTS - 1)
+                   for task in tasks]
+        owner = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+        for future in as_completed(futures):
+            try:
+                on_rows(future.result())
+            except Exception as e:  # the task failed on every attempt (KilledWorker, ...)
+                task = owner[future.key]
+                on_rows([_error_row(i, rid, f"{type(e).__name__}: {e}", 0.0)
+                         for i, rid, _ in task.items])
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

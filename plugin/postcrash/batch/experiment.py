@@ -1,0 +1,178 @@
+"""Experiment files: a base scenario, the keys to vary and how, and the plan of runs.
+
+A run's values depend only on the experiment's seed and the run's index, so a plan is the same
+whatever executes it, and an interrupted experiment resumes without drawing anything twice.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from postcrash.errors import InputError
+from postcrash.scenario import Scenario, apply_sets, read_toml, validate
+
+Value = float | int | str | bool
+
+
+class Distribution(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+    uniform: list[float] | None = None  # [a, b]
+    normal: list[float] | None = None  # [mean, std]
+    clip: list[float] | None = None  # [lo, hi], with normal
+    choice: list[Value] | None = None
+    grid: list[Value] | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Distribution:
+        kinds = [k for k in ("uniform", "normal", "choice", "grid") if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise ValueError("exactly one of uniform, normal, choice, grid")
+        if self.clip is not None and self.normal is None:
+            raise ValueError("clip goes with normal only")
+        if self.uniform is not None:
+            _pair(self.uniform, "uniform = [a, b]")
+            if self.uniform[0] > self.uniform[1]:
+                raise ValueError(f"uniform = {self.uniform}: expected a <= b")
+        if self.normal is not None:
+            _pair(self.normal, "normal = [mean, std]")
+            if self.normal[1] < 0:
+                raise ValueError(f"normal = {self.normal}: expected std >= 0")
+        if self.clip is not None:
+            _pair(self.clip, "clip = [lo, hi]")
+            if self.clip[0] > self.clip[1]:
+                raise ValueError(f"clip = {self.clip}: expected lo <= hi")
+        for kind in ("choice", "grid"):
+            values = getattr(self, kind)
+            if values is not None and not values:
+                raise ValueError(f"{kind} = []: expected at least one value")
+        return self
+
+    def draw(self, rng: np.random.Generator) -> Value:
+        if self.uniform is not None:
+            return float(rng.uniform(*self.uniform))
+        if self.normal is not None:
+            value = float(rng.normal(*self.normal))
+            return float(np.clip(value, *self.clip)) if self.clip is not None else value
+        return self.choice[int(rng.integers(len(self.choice)))]
+
+    def representatives(self) -> list[Value]:
+        """Values every run of this distribution may take, to check the key upfront."""
+        if self.uniform is not None:
+            return [0.5 * (self.uniform[0] + self.uniform[1])]
+        if self.normal is not None:
+            mean = self.normal[0]
+            return [float(np.clip(mean, *self.clip)) if self.clip is not None else mean]
+        return list(self.choice if self.choice is not None else self.grid)
+
+
+def _pair(values: list[float], form: str) -> None:
+    if len(values) != 2:
+        raise ValueError(f"{values}: expected {form}")
+
+
+class ExperimentFile(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+    base: str  # scenario file, relative to the experiment file or absolute
+    runs: int = Field(ge=1)  # samples at each grid point
+    seed: int = Field(ge=0)
+    vary: dict[str, Distribution] = {}
+    chunk_size: int = Field(default=500, ge=1)  # model backend: runs a kernel call
+    keep_runs: bool = False  # host backends: keep each run's folder under DIR/runs/
+
+
+@dataclass(frozen=True)
+class Run:
+    index: int
+    run_id: str
+    values: dict[str, Value]
+
+
+@dataclass
+class Experiment:
+    path: Path
+    spec: ExperimentFile
+    base_path: Path
+    base_data: dict
+    base: Scenario
+
+    @property
+    def keys(self) -> list[str]:
+        return list(self.spec.vary)
+
+    def plan(self) -> list[Run]:
+        """Grid points in the cartesian product of the grids (file order), ``runs`` samples at
+        each; a run's draws come from a generator seeded by (seed, index)."""
+        vary = self.spec.vary
+        grid_keys = [k for k, d in vary.items() if d.grid is not None]
+        points = list(itertools.product(*(vary[k].grid for k in grid_keys)))
+        runs = []
+        for p, point in enumerate(points):
+            for sample in range(self.spec.runs):
+                index = p * self.spec.runs + sample
+                rng = np.random.default_rng([self.spec.seed, index])
+                values: dict[str, Value] = {}
+                fixed = dict(zip(grid_keys, point, strict=True))
+                for key, dist in vary.items():
+                    values[key] = fixed[key] if key in fixed else dist.draw(rng)
+                runs.append(Run(index, f"{self.spec.seed}-{index:06d}", values))
+        return runs
+
+    def scenario_data(self, run: Run) -> dict:
+        data = copy.deepcopy(self.base_data)
+        apply_sets(data, [f"{k}={json.dumps(v)}" for k, v in run.values.items()],
+                   str(self.path))
+        return data
+
+    def fingerprint(self) -> str:
+        """What a resumed experiment must match: the experiment and its base scenario."""
+        text = self.path.read_bytes() + b"\0" + self.base_path.read_bytes()
+        return hashlib.sha256(text).hexdigest()
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    path = Path(path)
+    data = read_toml(path)
+    try:
+        spec = ExperimentFile.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise InputError(f"{path}: {key}: {err['msg'].removeprefix('Value error, ')}") from None
+    base_path = Path(spec.base) if Path(spec.base).is_absolute() else path.parent / spec.base
+    if not base_path.is_file():
+        raise InputError(f"{path}: base = {spec.base!r}: expected an existing scenario file "
+                         f"(looked for {base_path.resolve()})")
+    base_data = read_toml(base_path)
+    base_data.setdefault("name", base_path.stem)
+    base = validate(copy.deepcopy(base_data), str(base_path), base=base_path.parent)
+    for key, dist in spec.vary.items():
+        for value in dist.representatives():
+            data = copy.deepcopy(base_data)
+            try:
+                apply_sets(data, [f"{key}={json.dumps(value)}"], str(path))
+                validate(data, str(base_path), base=base_path.parent)
+            except InputError as e:
+                raise InputError(f"{path}: vary.{key} = {value!r}: the base scenario does not "
+                                 f"take it: {e}") from None
+    return Experiment(path, spec, base_path, base_data, base)
+
+
+def plan_values_schema(runs: list[Run], keys: list[str]) -> dict[str, Any]:
+    """The Python type of each varied key's column, from the values the plan holds."""
+    types: dict[str, Any] = {}
+    for key in keys:
+        kinds = {type(r.values[key]) for r in runs}
+        types[key] = str if str in kinds else (bool if kinds == {bool} else float
+                                                if float in kinds else int)
+    return types

@@ -1,0 +1,140 @@
+"""Executing runs of an experiment and turning them into result rows.
+
+Model-backend runs go in chunks through the parallel batch kernel (no process a run); host
+backends run one scenario at a time through ``run_scenario``, the one way a scenario is run.
+Both are plain functions of picklable arguments, so a local process pool and Dask workers
+call the very same code.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from postcrash import integrate
+from postcrash.errors import InputError
+from postcrash.metrics import recovery_metrics
+from postcrash.models import MODEL_IDS
+from postcrash.path import ReferencePath
+from postcrash.runner import model_start, run_scenario, write_run
+from postcrash.scenario import Scenario, validate
+from postcrash.takeover import STATUS_LOW_SPEED, STATUS_OK, steps_in
+
+STATUS_ERROR = "error"
+
+# One item of work: (run index, run id, scenario data).
+Item = tuple[int, str, dict]
+
+
+def _scenario(data: dict, source: str, base: str) -> Scenario:
+    return validate(data, source, base=Path(base))
+
+
+def _error_row(index: int, run_id: str, message: str, wall_s: float) -> dict:
+    return {"index": index, "run_id": run_id, "status": STATUS_ERROR, "error": message,
+            "wall_s": wall_s}
+
+
+def _scalars(metrics: dict) -> dict:
+    """The metrics that are one number, flag or word (lists and nested events stay in the run
+    folder)."""
+    return {k: v for k, v in metrics.items() if v is None or isinstance(v, int | float | str)}
+
+
+def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
+    """One host-backend run (SUMO, highway-env) in this process; never raises."""
+    index, run_id, data = item
+    start = time.perf_counter()
+    try:
+        scenario = _scenario(data, f"{source} run {run_id}", base)
+        if keep is not None:
+            folder = Path(keep) / run_id
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            result = run_scenario(scenario, folder, f"{source} run {run_id}")
+            write_run(result, folder)
+        else:
+            with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
+                result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}")
+        row = {"index": index, "run_id": run_id, **_scalars(result.metrics), "error": None}
+    except Exception as e:  # a run that raises is a result, not the batch's end
+        message = str(e) if isinstance(e, InputError) else traceback.format_exc(limit=3)
+        return _error_row(index, run_id, message.strip(), time.perf_counter() - start)
+    row["wall_s"] = time.perf_counter() - start
+    return row
+
+
+def run_model_chunk(items: list[Item], source: str, base: str,
+                    threads: int | None = None) -> list[dict]:
+    """Model-backend runs through the batch kernel, in groups that share their time grid and
+    thresholds; metrics vectorized over each group. ``threads`` caps numba's threads."""
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    start = time.perf_counter()
+    rows: list[dict] = []
+    groups: dict[tuple, list[tuple[int, str, Scenario]]] = {}
+    for index, run_id, data in items:
+        try:
+            scenario = _scenario(data, f"{source} run {run_id}", base)
+            if scenario.backend != "model":
+                raise InputError(f"{source} run {run_id}: backend = {scenario.backend!r}: "
+                                 "expected 'model' in a model-backend batch")
+        except InputError as e:
+            rows.append(_error_row(index, run_id, str(e), 0.0))
+            continue
+        key = (scenario.substep, scenario.duration, scenario.log_interval,
+               scenario.metrics.thresholds())
+        groups.setdefault(key, []).append((index, run_id, scenario))
+    for (h, duration, log_interval, thresholds), group in groups.items():
+        rows.extend(_integrate_group(group, h, duration, log_interval, thresholds))
+    wall = (time.perf_counter() - start) / max(len(items), 1)
+    for row in rows:
+        row["wall_s"] = row.get("wall_s") or wall
+    return rows
+
+
+def _integrate_group(group, h: float, duration: float, log_interval: float,
+                     thresholds) -> list[dict]:
+    n = len(group)
+    steps = steps_in(duration, h, "duration")
+    per_log = steps_in(log_interval, h, "log_interval")
+    states = np.empty((n, 6))
+    params = np.empty((n, len(group[0][2].vehicle.params().as_array())))
+    controls = []
+    models = np.empty(n, dtype=np.int64)
+    min_speed = np.empty(n)
+    for i, (_, _, scenario) in enumerate(group):
+        states[i] = model_start(scenario).as_array()  # as a single run of the scenario starts
+        params[i] = scenario.vehicle.params().as_array()
+        controls.append(scenario.control.law().as_array(scenario.vehicle.params().k_d,
+                                                        float(states[i, 0])))
+        models[i] = MODEL_IDS[scenario.model.name]
+        min_speed[i] = scenario.model.min_speed
+    out = np.empty((n, steps // per_log + 1, integrate.N_LOG))
+    first_kinematic = np.empty(n, dtype=np.int64)
+    integrate.integrate_batch(states, steps, h, models, params, np.array(controls), min_speed,
+                              per_log, out, first_kinematic)
+    col = {name: out[:, :, i] for i, name in enumerate(integrate.LOG_NAMES)}
+    e_y, e_psi = ReferencePath.straight().errors(col["x"], col["y"], col["psi"])
+    metrics = recovery_metrics(col["t"], col["vx"], col["vy"], col["wz"], col["steer"],
+                               col["force"], e_y, e_psi, thresholds)
+    rows = []
+    for i, (index, run_id, _) in enumerate(group):
+        row = {"index": index, "run_id": run_id}
+        for key, values in metrics.items():
+            v = values[i].item()
+            row[key] = None if isinstance(v, float) and math.isnan(v) else v
+        low = first_kinematic[i] >= 0
+        row["status"] = STATUS_LOW_SPEED if low else STATUS_OK
+        row["kinematic_from_s"] = float(first_kinematic[i] * h) if low else None
+        row["error"] = None
+        rows.append(row)
+    return rows

@@ -1,0 +1,103 @@
+"""The results of an experiment on disk: a part file per finished chunk or run, written
+atomically as they finish, merged into ``results.parquet`` at the end. A crash loses only the
+runs in flight; ``--resume`` reads what is there and runs the rest."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from postcrash.errors import InputError
+
+# Every column a row may have, in order after run_id, index and the varied keys.
+METRIC_COLUMNS: dict[str, pa.DataType] = {
+    "recovered": pa.bool_(),
+    "time_to_recovery_s": pa.float64(),
+    "peak_lateral_deviation_m": pa.float64(),
+    "final_lateral_error_m": pa.float64(),
+    "final_heading_error_rad": pa.float64(),
+    "peak_yaw_rate_rad_s": pa.float64(),
+    "peak_sideslip_rad": pa.float64(),
+    "min_speed_mps": pa.float64(),
+    "max_steer_rad": pa.float64(),
+    "max_steer_rate_rad_s": pa.float64(),
+    "max_tractive_force_n": pa.float64(),
+    "kinematic_from_s": pa.float64(),
+    "back_in_original_lane": pa.bool_(),
+    "secondary_collisions": pa.int64(),
+    "min_gap_m": pa.float64(),
+    "min_ttc_s": pa.float64(),
+    "max_neighbour_decel_mps2": pa.float64(),
+    "status": pa.string(),
+    "error": pa.string(),
+    "wall_s": pa.float64(),
+}
+_ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string(), bool: pa.bool_()}
+
+
+def schema(key_types: dict[str, type]) -> pa.Schema:
+    fields = [pa.field("run_id", pa.string()), pa.field("index", pa.int64())]
+    fields += [pa.field(k, _ARROW[t]) for k, t in key_types.items()]
+    fields += [pa.field(k, t) for k, t in METRIC_COLUMNS.items()]
+    return pa.schema(fields)
+
+
+class ResultStore:
+    def __init__(self, folder: Path, fingerprint: str, key_types: dict[str, type],
+                 resume: bool, source: str) -> None:
+        self.folder = folder
+        self.parts = folder / "parts"
+        self.results = folder / "results.parquet"
+        self.schema = schema(key_types)
+        marker = folder / "experiment.json"
+        if resume:
+            if not marker.exists():
+                raise InputError(f"{source}: --resume: {folder} holds no experiment to resume")
+            if json.loads(marker.read_text())["fingerprint"] != fingerprint:
+                raise InputError(f"{source}: --resume: {folder} holds another experiment (or "
+                                 "this one was edited since)")
+        else:
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            marker.write_text(json.dumps({"fingerprint": fingerprint}) + "\n")
+        self.parts.mkdir(exist_ok=True)
+        self.done: set[str] = set(self._table().column("run_id").to_pylist())
+        self._count = len(list(self.parts.glob("part-*.parquet")))
+
+    def _table(self) -> pa.Table:
+        parts = sorted(self.parts.glob("*.parquet"))
+        tables = [pq.read_table(p, schema=self.schema) for p in parts]
+        if self.results.exists():
+            tables.append(pq.read_table(self.results, schema=self.schema))
+        return pa.concat_tables(tables) if tables else self.schema.empty_table()
+
+    def write(self, rows: list[dict[str, Any]], values: dict[str, dict]) -> list[dict]:
+        """Write finished runs as one part, atomically; runs already stored are dropped (a
+        task a scheduler ran twice). Returns the rows written."""
+        fresh = [r for r in rows if r["run_id"] not in self.done]
+        if not fresh:
+            return []
+        full = [{**values[r["run_id"]], **r} for r in fresh]
+        table = pa.Table.from_pylist(full, schema=self.schema)
+        self._count += 1
+        path = self.parts / f"part-{os.getpid()}-{self._count:06d}.parquet"
+        tmp = path.with_suffix(".tmp")
+        pq.write_table(table, tmp)
+        tmp.rename(path)
+        self.done.update(r["run_id"] for r in fresh)
+        return fresh
+
+    def merge(self) -> pa.Table:
+        """All results in one file, by run index; the parts go."""
+        table = self._table().sort_by("index")
+        tmp = self.results.with_suffix(".tmp")
+        pq.write_table(table, tmp)
+        tmp.rename(self.results)
+        shutil.rmtree(self.parts)
+        return table
