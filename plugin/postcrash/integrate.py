@@ -172,10 +172,11 @@ def log_state(state, k, h, control, out, row):
     _log_row(out, row, k * h, state[0], state[1], state[2], state[3], state[4], state[5], d, f)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def integrate_batch(states, n, h, models, params, controls, min_speed, steps_per_log, out,
                     first_kinematic):
-    """Integrate N independent runs from t = 0 for n steps each, in parallel.
+    """Integrate N independent runs from t = 0 for n steps each, in parallel; without the GIL,
+    so a caller's other thread can measure the last chunk meanwhile.
 
     states (N, 6) is advanced in place; out (N, n // steps_per_log + 1, N_LOG) receives each
     run's log from t = 0; first_kinematic (N,) the first step taken kinematically, or -1.

@@ -8,10 +8,13 @@ import numpy as np
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angle in (-π, π]; angles already there are returned unchanged, bit for bit."""
     a = np.asarray(a, dtype=np.float64)
+    inside = (a > -np.pi) & (a <= np.pi)
+    if inside.all():
+        return a
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     # np.mod may round up to 2π, which would give -π: that angle is π.
     wrapped = np.where(wrapped <= -np.pi, np.pi, wrapped)
-    return np.where((a > -np.pi) & (a <= np.pi), a, wrapped)
+    return np.where(inside, a, wrapped)
 
 
 class ReferencePath:
@@ -68,6 +71,11 @@ class ReferencePath:
         """
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
+        if len(self._length) == 1:
+            # One segment is a whole line (both ends extend): no nearest segment to look for.
+            (x0, y0), (dx, dy) = self._start[0], self._dir[0]
+            lateral = dx * (y - y0) - dy * (x - x0)
+            return lateral, wrap_angle(np.asarray(psi) - self._heading[0])
         rx = x[..., None] - self._start[:, 0]
         ry = y[..., None] - self._start[:, 1]
         along = rx * self._dir[:, 0] + ry * self._dir[:, 1]

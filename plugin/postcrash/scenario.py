@@ -58,8 +58,10 @@ class VehicleSection(_Section):
 
     def params(self) -> VehicleParams:
         overrides = {k: v for k, v in self if k not in ("preset", "mass_scale") and v is not None}
-        params = vehicle.PRESETS[self.preset].with_overrides(**overrides)
-        return params.with_overrides(m=params.m * self.mass_scale)
+        preset = vehicle.PRESETS[self.preset]
+        if self.mass_scale != 1.0:
+            overrides["m"] = overrides.get("m", preset.m) * self.mass_scale
+        return preset.with_overrides(**overrides) if overrides else preset
 
 
 class ModelSection(_Section):
@@ -145,7 +147,9 @@ class ControlSection(_Section):
         base = control.PRESETS[self.preset] if self.preset is not None else RecoveryLaw()
         overrides = {k: getattr(self, k) for k in (*_LAW_FIELDS, "f_i")
                      if getattr(self, k) is not None}
-        return base.with_overrides(kind=self.kind, **overrides)
+        if self.kind != base.kind:
+            overrides["kind"] = self.kind
+        return base.with_overrides(**overrides) if overrides else base
 
 
 class MetricsSection(_Section):

@@ -44,8 +44,7 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         fn = execute.work(model, str(path), base, keep, threads=1)
         execute.run_on_dask(tasks, fn, on_rows, dask, workers)
     elif model:
-        execute.run_in_process(tasks, execute.work(model, str(path), base, keep, workers),
-                               on_rows)
+        execute.run_model_pipelined(tasks, str(path), base, workers, on_rows)
     else:
         execute.run_in_pool(tasks, execute.work(model, str(path), base, keep, None), on_rows,
                             workers)

@@ -9,12 +9,21 @@ from __future__ import annotations
 
 import multiprocessing
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import partial
 
-from postcrash.batch.runs import Item, _error_row, run_host_item, run_model_chunk
+from postcrash.batch.runs import (
+    Chunk,
+    Item,
+    _error_row,
+    finish_chunk,
+    integrate_chunk,
+    prepare_chunk,
+    run_host_item,
+    run_model_chunk,
+)
 
 MAX_ATTEMPTS = 3
 
@@ -54,6 +63,21 @@ def run_in_process(tasks: list[Task], fn, on_rows) -> None:
         on_rows(fn(task))
 
 
+def run_model_pipelined(tasks: list[Task], source: str, base: str, threads: int,
+                        on_rows) -> None:
+    """Model-backend chunks in this process, the next chunk's kernel running (without the GIL,
+    on ``threads`` numba threads) while this thread measures and stores the last one."""
+    def prepare_and_integrate(task: Task) -> Chunk:
+        return integrate_chunk(prepare_chunk(task.items, source, base), threads)
+
+    with ThreadPoolExecutor(max_workers=1) as ahead:
+        future = ahead.submit(prepare_and_integrate, tasks[0]) if tasks else None
+        for following in [*tasks[1:], None]:
+            chunk = future.result()
+            future = ahead.submit(prepare_and_integrate, following) if following else None
+            on_rows(finish_chunk(chunk))
+
+
 def run_in_pool(tasks: list[Task], fn, on_rows, workers: int) -> None:
     """A pool of ``workers`` processes, each running one task at a time and reused."""
     attempts = {id(t): 0 for t in tasks}
@@ -89,8 +113,9 @@ def run_in_pool(tasks: list[Task], fn, on_rows, workers: int) -> None:
 def _stop(pool: ProcessPoolExecutor) -> None:
     """Stop a pool now, its workers mid-run included (on Ctrl-C): the standard shutdown would
     wait for the runs in flight."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
-    for process in list(getattr(pool, "_processes", {}).values()):
+    for process in processes:
         process.terminate()
 
 

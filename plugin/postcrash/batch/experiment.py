@@ -129,9 +129,16 @@ class Experiment:
         return runs
 
     def scenario_data(self, run: Run) -> dict:
-        data = copy.deepcopy(self.base_data)
-        apply_sets(data, [f"{k}={json.dumps(v)}" for k, v in run.values.items()],
-                   str(self.path))
+        """The base scenario's data with the run's values set (each varied key was checked
+        against the base when the experiment was loaded)."""
+        data = {k: dict(v) if isinstance(v, dict) else copy.deepcopy(v)
+                for k, v in self.base_data.items()}
+        for key, value in run.values.items():
+            *sections, name = key.split(".")
+            table = data
+            for section in sections:
+                table = table.setdefault(section, {})
+            table[name] = value
         return data
 
     def fingerprint(self) -> str:

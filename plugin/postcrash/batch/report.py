@@ -65,7 +65,8 @@ def figures(table: pa.Table, keys: list[str], folder: Path, title: str) -> list[
             y = y + rng.uniform(-0.25, 0.25, len(y))
         ok = np.array([bool(r["recovered"]) for r in rows])
         ttr = np.array([r["time_to_recovery_s"] if r["recovered"] else np.nan for r in rows])
-        ax.scatter(x[~ok], y[~ok], s=10, c="lightgray", marker="x", label="not recovered")
+        ax.scatter(x[~ok], y[~ok], s=6, c="lightgray", marker="s", linewidths=0,
+                   label="not recovered")
         if ok.any():
             sc = ax.scatter(x[ok], y[ok], s=12, c=ttr[ok], cmap="viridis", label="recovered")
             fig.colorbar(sc, ax=ax, label="time to recovery [s]")

@@ -13,18 +13,21 @@ import shutil
 import tempfile
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from postcrash import integrate
+from postcrash.control import N_CONTROL
 from postcrash.errors import InputError
-from postcrash.metrics import recovery_metrics
+from postcrash.metrics import Thresholds, recovery_metrics
 from postcrash.models import MODEL_IDS
 from postcrash.path import ReferencePath
 from postcrash.runner import model_start, run_scenario, write_run
 from postcrash.scenario import Scenario, validate
 from postcrash.takeover import STATUS_LOW_SPEED, STATUS_OK, steps_in
+from postcrash.vehicle import N_PARAMS
 
 STATUS_ERROR = "error"
 
@@ -72,15 +75,36 @@ def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
 
 def run_model_chunk(items: list[Item], source: str, base: str,
                     threads: int | None = None) -> list[dict]:
-    """Model-backend runs through the batch kernel, in groups that share their time grid and
-    thresholds; metrics vectorized over each group. ``threads`` caps numba's threads."""
-    if threads is not None:
-        import numba
+    """Model-backend runs through the batch kernel; never raises for a bad run (its row says
+    why). ``threads`` caps numba's threads."""
+    return finish_chunk(integrate_chunk(prepare_chunk(items, source, base), threads))
 
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+@dataclass
+class Group:
+    """Runs that share their time grid and thresholds: one kernel call, vectorized metrics."""
+
+    h: float
+    thresholds: Thresholds
+    runs: list[tuple[int, str]]
+    arrays: tuple
+    out: np.ndarray | None = None
+    first_kinematic: np.ndarray | None = None
+
+
+@dataclass
+class Chunk:
+    groups: list[Group]
+    errors: list[dict]
+    size: int
+    start: float
+
+
+def prepare_chunk(items: list[Item], source: str, base: str) -> Chunk:
+    """Validate the runs' scenarios and lay out the kernel's arrays (Python, holds the GIL)."""
     start = time.perf_counter()
-    rows: list[dict] = []
-    groups: dict[tuple, list[tuple[int, str, Scenario]]] = {}
+    errors: list[dict] = []
+    by_key: dict[tuple, list[tuple[int, str, Scenario]]] = {}
     for index, run_id, data in items:
         try:
             scenario = _scenario(data, f"{source} run {run_id}", base)
@@ -88,53 +112,71 @@ def run_model_chunk(items: list[Item], source: str, base: str,
                 raise InputError(f"{source} run {run_id}: backend = {scenario.backend!r}: "
                                  "expected 'model' in a model-backend batch")
         except InputError as e:
-            rows.append(_error_row(index, run_id, str(e), 0.0))
+            errors.append(_error_row(index, run_id, str(e), 0.0))
             continue
         key = (scenario.substep, scenario.duration, scenario.log_interval,
                scenario.metrics.thresholds())
-        groups.setdefault(key, []).append((index, run_id, scenario))
-    for (h, duration, log_interval, thresholds), group in groups.items():
-        rows.extend(_integrate_group(group, h, duration, log_interval, thresholds))
-    wall = (time.perf_counter() - start) / max(len(items), 1)
-    for row in rows:
-        row["wall_s"] = row.get("wall_s") or wall
-    return rows
+        by_key.setdefault(key, []).append((index, run_id, scenario))
+    groups = [_layout(group, *key) for key, group in by_key.items()]
+    return Chunk(groups, errors, len(items), start)
 
 
-def _integrate_group(group, h: float, duration: float, log_interval: float,
-                     thresholds) -> list[dict]:
+def _layout(group, h: float, duration: float, log_interval: float, thresholds) -> Group:
     n = len(group)
     steps = steps_in(duration, h, "duration")
     per_log = steps_in(log_interval, h, "log_interval")
     states = np.empty((n, 6))
-    params = np.empty((n, len(group[0][2].vehicle.params().as_array())))
-    controls = []
+    params = np.empty((n, N_PARAMS))
+    controls = np.empty((n, N_CONTROL))
     models = np.empty(n, dtype=np.int64)
     min_speed = np.empty(n)
     for i, (_, _, scenario) in enumerate(group):
         states[i] = model_start(scenario).as_array()  # as a single run of the scenario starts
-        params[i] = scenario.vehicle.params().as_array()
-        controls.append(scenario.control.law().as_array(scenario.vehicle.params().k_d,
-                                                        float(states[i, 0])))
+        vehicle = scenario.vehicle.params()
+        params[i] = vehicle.as_array()
+        controls[i] = scenario.control.law().as_array(vehicle.k_d, float(states[i, 0]))
         models[i] = MODEL_IDS[scenario.model.name]
         min_speed[i] = scenario.model.min_speed
-    out = np.empty((n, steps // per_log + 1, integrate.N_LOG))
-    first_kinematic = np.empty(n, dtype=np.int64)
-    integrate.integrate_batch(states, steps, h, models, params, np.array(controls), min_speed,
-                              per_log, out, first_kinematic)
-    col = {name: out[:, :, i] for i, name in enumerate(integrate.LOG_NAMES)}
-    e_y, e_psi = ReferencePath.straight().errors(col["x"], col["y"], col["psi"])
-    metrics = recovery_metrics(col["t"], col["vx"], col["vy"], col["wz"], col["steer"],
-                               col["force"], e_y, e_psi, thresholds)
-    rows = []
-    for i, (index, run_id, _) in enumerate(group):
-        row = {"index": index, "run_id": run_id}
-        for key, values in metrics.items():
-            v = values[i].item()
-            row[key] = None if isinstance(v, float) and math.isnan(v) else v
-        low = first_kinematic[i] >= 0
-        row["status"] = STATUS_LOW_SPEED if low else STATUS_OK
-        row["kinematic_from_s"] = float(first_kinematic[i] * h) if low else None
-        row["error"] = None
-        rows.append(row)
+    return Group(h, thresholds, [(index, run_id) for index, run_id, _ in group],
+                 (states, steps, h, models, params, controls, min_speed, per_log))
+
+
+def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
+    """The kernel on every group (without the GIL)."""
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    for g in chunk.groups:
+        states, steps, h, models, params, controls, min_speed, per_log = g.arrays
+        g.out = np.empty((len(states), steps // per_log + 1, integrate.N_LOG))
+        g.first_kinematic = np.empty(len(states), dtype=np.int64)
+        integrate.integrate_batch(states, steps, h, models, params, controls, min_speed,
+                                  per_log, g.out, g.first_kinematic)
+    return chunk
+
+
+def finish_chunk(chunk: Chunk) -> list[dict]:
+    """Metrics and rows from the kernel's logs, as a single run measures itself."""
+    rows = list(chunk.errors)
+    for g in chunk.groups:
+        col = {name: g.out[:, :, i] for i, name in enumerate(integrate.LOG_NAMES)}
+        e_y, e_psi = ReferencePath.straight().errors(col["x"], col["y"], col["psi"])
+        metrics = recovery_metrics(col["t"], col["vx"], col["vy"], col["wz"], col["steer"],
+                                   col["force"], e_y, e_psi, g.thresholds)
+        columns = {key: values.tolist() for key, values in metrics.items()}
+        for i, (index, run_id) in enumerate(g.runs):
+            row = {"index": index, "run_id": run_id}
+            for key, values in columns.items():
+                v = values[i]
+                row[key] = None if isinstance(v, float) and math.isnan(v) else v
+            low = g.first_kinematic[i] >= 0
+            row["status"] = STATUS_LOW_SPEED if low else STATUS_OK
+            row["kinematic_from_s"] = float(g.first_kinematic[i] * g.h) if low else None
+            row["error"] = None
+            rows.append(row)
+        g.out = None  # the logs are large; the rows are all that is kept
+    wall = (time.perf_counter() - chunk.start) / max(chunk.size, 1)
+    for row in rows:
+        row["wall_s"] = row.get("wall_s") or wall
     return rows

@@ -1,0 +1,106 @@
+"""Benchmark of model-backend batches: the whole ``postcrash batch`` against the kernel alone.
+
+In one run: (1) the batch kernel's own rate, ``integrate.integrate_batch`` on the same 10,000
+runs (20 s at 1 ms: 2e8 RK4 sub-steps) in the same chunks, nothing else; (2) ``postcrash batch``
+of an experiment of those 10,000 runs (scenarios/experiments/impacts_case2.toml with runs =
+10000), sampling, validation, metrics, Parquet parts, the merge, summary and figures included.
+The batch runs twice: ``run_batch`` in this process, warm like the kernel before it (the rate
+ratio, target >= 0.8), and the command in a new process (the wall time, target <= 30 s on 2
+cores).
+
+Run:  python scripts/bench_batch.py [--runs 10000] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from postcrash import integrate
+from postcrash.batch import run_batch
+from postcrash.batch.experiment import load_experiment
+from postcrash.models import MODEL_IDS
+from postcrash.runner import model_start
+from postcrash.scenario import validate
+
+REPO = Path(__file__).resolve().parent.parent
+EXPERIMENT = REPO / "scenarios" / "experiments" / "impacts_case2.toml"
+
+
+def kernel_only(experiment_path: Path, workers: int) -> tuple[float, int]:
+    """The kernel on the experiment's runs, in the batch's chunks; returns (wall s, steps)."""
+    experiment = load_experiment(experiment_path)
+    numba.set_num_threads(workers)
+    scenarios = [validate(experiment.scenario_data(r), "bench") for r in experiment.plan()]
+    s0 = scenarios[0]
+    steps = round(s0.duration / s0.substep)
+    per_log = round(s0.log_interval / s0.substep)
+    chunk = experiment.spec.chunk_size
+    arrays = []
+    for i in range(0, len(scenarios), chunk):
+        group = scenarios[i:i + chunk]
+        arrays.append((
+            np.array([model_start(s).as_array() for s in group]),
+            np.array([MODEL_IDS[s.model.name] for s in group], dtype=np.int64),
+            np.array([s.vehicle.params().as_array() for s in group]),
+            np.array([s.control.law().as_array(s.vehicle.params().k_d, s.collision.vx0)
+                      for s in group]),
+            np.array([s.model.min_speed for s in group]),
+        ))
+    states, models, params, controls, min_speed = arrays[0]
+    warm = np.empty((1, 2, integrate.N_LOG))
+    integrate.integrate_batch(states[:1].copy(), per_log, s0.substep, models[:1], params[:1],
+                              controls[:1], min_speed[:1], per_log, warm,
+                              np.empty(1, dtype=np.int64))  # compile or load the kernel
+    start = time.perf_counter()
+    for states, models, params, controls, min_speed in arrays:
+        out = np.empty((len(states), steps // per_log + 1, integrate.N_LOG))
+        first = np.empty(len(states), dtype=np.int64)
+        integrate.integrate_batch(states, steps, s0.substep, models, params, controls,
+                                  min_speed, per_log, out, first)
+    return time.perf_counter() - start, steps * len(scenarios)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=10000)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        text = EXPERIMENT.read_text().replace("runs = 2000", f"runs = {args.runs}")
+        text = text.replace('base = "../', f'base = "{EXPERIMENT.parent.parent}/')
+        experiment = Path(tmp) / "bench.toml"
+        experiment.write_text(text)
+        kernel_s, steps = kernel_only(experiment, args.workers)
+        start = time.perf_counter()
+        run_batch(experiment, Path(tmp) / "in_process", args.workers)
+        in_process_s = time.perf_counter() - start
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "postcrash", "batch", str(experiment), "-o",
+                        str(Path(tmp) / "out"), "--workers", str(args.workers)], check=True,
+                       stderr=subprocess.DEVNULL)
+        batch_s = time.perf_counter() - start
+    print(f"postcrash batch benchmark: {args.runs} runs of 20 s at 1 ms ({steps:.3g} RK4 "
+          f"sub-steps), {args.workers} workers\n")
+    print(f"kernel alone         {kernel_s:7.2f} s   {steps / kernel_s / 1e6:6.2f} M sub-steps/s")
+    print(f"run_batch            {in_process_s:7.2f} s   {steps / in_process_s / 1e6:6.2f} M "
+          "sub-steps/s  (this process: sampling, validation, metrics, Parquet, figures)")
+    print(f"postcrash batch      {batch_s:7.2f} s   {steps / batch_s / 1e6:6.2f} M sub-steps/s  "
+          "(the command: a new process, its imports and kernel load too)")
+    ratio = kernel_s / in_process_s
+    verdict = "PASS" if ratio >= 0.8 else "FAIL"
+    print(f"run_batch / kernel   {ratio:7.2f}     target >= 0.8: {verdict}  "
+          f"(the command: {kernel_s / batch_s:.2f})")
+    print(f"batch wall           {batch_s:7.2f} s   target <= 30 s: "
+          f"{'PASS' if batch_s <= 30 else 'FAIL'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,184 @@
+"""postcrash batch with real processes: plans, identical results on every executor, faults."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from postcrash.paper import paper_scenario
+from postcrash.runner import run_scenario
+
+from ..conftest import run_cli
+from .conftest import (
+    SCENARIOS,
+    children,
+    cmdline,
+    rows,
+    start_batch,
+    wait_for_parts,
+    write_experiment,
+)
+
+IMPACTS = SCENARIOS / "experiments" / "impacts_case2.toml"
+
+
+def without_wall(folder):
+    return pq.read_table(folder / "results.parquet").drop(["wall_s"])
+
+
+@pytest.fixture(scope="module")
+def impacts(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("impacts")
+    for name, extra in (("A", []), ("B", []), ("C", ["--dask", "local"])):
+        r = run_cli("batch", IMPACTS, "-o", tmp / name, "--workers", "2", *extra)
+        assert r.returncode == 0, r.stderr
+    return tmp
+
+
+def test_impacts_experiment_runs_2000_unique_runs(impacts):
+    table = without_wall(impacts / "A")
+    assert table.num_rows == 2000
+    assert len(set(table.column("run_id").to_pylist())) == 2000
+    assert set(table.column("status").to_pylist()) == {"ok"}
+    vy0 = table.column("collision.vy0").to_pylist()
+    wz0 = table.column("collision.wz0").to_pylist()
+    assert 0.0 <= min(vy0) and max(vy0) <= 20.0 and -0.4 <= min(wz0) and max(wz0) <= 0.4
+    summary = json.loads((impacts / "A" / "summary.json").read_text())
+    assert summary["runs"] == 2000 and 0.0 < summary["recovered_fraction"] < 0.1
+    for png in ("recovery_map.png", "histograms.png"):
+        assert (impacts / "A" / png).read_bytes().startswith(b"\x89PNG")
+
+
+def test_the_same_results_again_and_on_dask(impacts):
+    a = without_wall(impacts / "A")
+    assert a.equals(without_wall(impacts / "B"))
+    assert a.equals(without_wall(impacts / "C"))
+
+
+def test_a_batch_row_is_the_single_run_of_its_scenario(impacts):
+    row = rows(impacts / "A")[17]
+    scenario = paper_scenario(2, "generalized", controlled=True)
+    data = scenario.model_dump(exclude_none=True)
+    data["collision"].update(vy0=row["collision.vy0"], wz0=row["collision.wz0"])
+    single = run_scenario(type(scenario).model_validate(data)).metrics
+    for key, value in single.items():
+        assert row[key] == value, key
+
+
+def test_a_run_that_raises_is_an_error_row_and_the_batch_goes_on(tmp_path):
+    exp = write_experiment(tmp_path, 'runs = 40\nseed = 1\n[vary]\n'
+                           '"collision.vx0" = {uniform = [-10.0, 30.0]}\n',
+                           base=str(SCENARIOS / "paper_case1_generalized.toml"))
+    r = run_cli("batch", exp, "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    result = rows(tmp_path / "out")
+    bad = [x for x in result if x["collision.vx0"] <= 0.0]
+    good = [x for x in result if x["collision.vx0"] > 0.0]
+    assert bad and good and len(result) == 40
+    assert all(x["status"] == "error" and "collision.vx0" in x["error"] for x in bad)
+    assert all(x["status"] in ("ok", "low_speed") and x["error"] is None for x in good)
+
+
+@pytest.mark.parametrize(("body", "needle"), [
+    ('runs = 5\nseed = 1\n[vary]\n"collision.vyy0" = {uniform = [0.0, 1.0]}\n',
+     "vary.collision.vyy0"),
+    ('runs = 5\nseed = 1\n[vary]\n"collision.vy0" = {uniform = [5.0, 1.0]}\n', "a <= b"),
+    ('runs = 5\nseed = 1\n[vary]\n"collision.vy0" = {normal = [0.0, 1.0], clip = [2.0, 1.0]}\n',
+     "lo <= hi"),
+    ('runs = 5\nseed = 1\n[vary]\n"vehicle.preset" = {choice = ["paper", "tank"]}\n', "'tank'"),
+    ('runs = 0\nseed = 1\n', "runs"),
+])
+def test_a_bad_experiment_exits_2_and_writes_nothing(tmp_path, body, needle):
+    exp = write_experiment(tmp_path, body, base=str(SCENARIOS / "paper_case1_generalized.toml"))
+    r = run_cli("batch", exp, "-o", tmp_path / "out")
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr and str(exp) in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_missing_base_exits_2(tmp_path):
+    exp = write_experiment(tmp_path, "runs = 5\nseed = 1\n", base="nowhere.toml")
+    r = run_cli("batch", exp, "-o", tmp_path / "out")
+    assert r.returncode == 2 and "base = 'nowhere.toml'" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+HOST_RUNS = 8
+HOST_BODY = f'runs = {HOST_RUNS}\nseed = 5\n[vary]\n"collision.vy0" = {{uniform = [5.0, 20.0]}}\n'
+
+
+def assert_every_run_once(folder, count=HOST_RUNS):
+    result = rows(folder)
+    ids = [x["run_id"] for x in result]
+    assert len(ids) == count and len(set(ids)) == count
+    assert {x["status"] for x in result} == {"ok"}
+
+
+def test_a_killed_pool_worker_loses_no_run(tmp_path):
+    exp = write_experiment(tmp_path, HOST_BODY)
+    out = tmp_path / "out"
+    batch = start_batch(exp, "-o", out, "--workers", "2")
+    wait_for_parts(out, 1)
+    workers = [p for p in children(batch.pid) if "spawn_main" in cmdline(p)]
+    assert workers
+    os.kill(workers[0], signal.SIGKILL)
+    _, stderr = batch.communicate(timeout=300)
+    assert batch.returncode == 0, stderr
+    assert_every_run_once(out)
+
+
+def test_sigint_keeps_finished_runs_and_resume_completes(tmp_path):
+    exp = write_experiment(tmp_path, HOST_BODY)
+    out = tmp_path / "out"
+    batch = start_batch(exp, "-o", out, "--workers", "2")
+    wait_for_parts(out, 2)
+    batch.send_signal(signal.SIGINT)
+    _, stderr = batch.communicate(timeout=120)
+    assert batch.returncode == 130, stderr
+    kept = len(list((out / "parts").glob("part-*.parquet")))
+    assert 2 <= kept < HOST_RUNS
+    r = run_cli("batch", exp, "-o", out, "--workers", "2", "--resume")
+    assert r.returncode == 0, r.stderr
+    assert f"resuming: {kept} of {HOST_RUNS} runs done, {HOST_RUNS - kept} to run" in r.stderr
+    assert_every_run_once(out)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_killed_dask_worker_loses_no_run(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    # The `dask` command line of this environment, as a user starts a cluster.
+    dask = os.path.join(os.path.dirname(sys.executable), "dask")
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                  "--no-dashboard"], **quiet)
+    worker = None
+    try:
+        worker = subprocess.Popen([dask, "worker", address, "--nworkers", "2", "--nthreads", "1",
+                                   "--no-dashboard"], **quiet)
+        exp = write_experiment(tmp_path, HOST_BODY)
+        out = tmp_path / "out"
+        batch = start_batch(exp, "-o", out, "--dask", address)
+        wait_for_parts(out, 1, timeout_s=180)
+        # The nannies live in the `dask worker` process; the workers are its spawned children.
+        processes = [p for p in children(worker.pid) if "spawn_main" in cmdline(p)]
+        assert len(processes) == 2
+        os.kill(processes[0], signal.SIGKILL)
+        _, stderr = batch.communicate(timeout=300)
+        assert batch.returncode == 0, stderr
+        assert_every_run_once(out)
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.terminate()
+                process.wait(timeout=30)
