@@ -24,17 +24,21 @@ class Thresholds:
 
 
 def time_to_recovery(t: np.ndarray, lateral_error: np.ndarray, heading_error: np.ndarray,
-                     wz: np.ndarray, thresholds: Thresholds) -> tuple[np.ndarray, np.ndarray]:
+                     wz: np.ndarray, thresholds: Thresholds,
+                     abs_lateral: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(recovered, time to recovery): the earliest logged t from which |e_y|, |e_ψ| and |wz|
     stay inside their thresholds to the end of the run, with at least ``hold_s`` left.
     Where a run did not recover its time is NaN here; the writers turn it into a null."""
-    inside = ((np.abs(lateral_error) <= thresholds.lateral_error_m)
-              & (np.abs(heading_error) <= math.radians(thresholds.heading_error_deg))
-              & (np.abs(wz) <= thresholds.yaw_rate_rad_s))
-    n = inside.shape[-1]
-    # Index of the first sample of the final run of inside samples (n if the last is outside).
-    outside_idx = np.where(~inside, np.arange(n), -1)
-    first_inside = outside_idx.max(axis=-1) + 1
+    if abs_lateral is None:
+        abs_lateral = np.abs(lateral_error)
+    outside = ((abs_lateral > thresholds.lateral_error_m)
+               | (np.abs(heading_error) > math.radians(thresholds.heading_error_deg))
+               | (np.abs(wz) > thresholds.yaw_rate_rad_s))
+    n = outside.shape[-1]
+    # Index of the first sample of the final run of inside samples (n if the last is outside):
+    # n minus the number of trailing inside samples.
+    trailing = np.argmax(outside[..., ::-1], axis=-1)
+    first_inside = np.where(outside.any(axis=-1), n - trailing, 0)
     t_end = t[..., -1]
     start = np.take_along_axis(t, np.minimum(first_inside, n - 1)[..., None], axis=-1)[..., 0]
     recovered = (first_inside < n) & (t_end - start >= thresholds.hold_s - _TIME_SLACK)
@@ -49,22 +53,35 @@ def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarr
     Peaks are taken over the logged samples; the steering rate is the finite difference of
     consecutive samples.
     """
-    recovered, ttr = time_to_recovery(t, lateral_error, heading_error, wz, thresholds)
+    abs_lateral = np.abs(lateral_error)
+    recovered, ttr = time_to_recovery(t, lateral_error, heading_error, wz, thresholds,
+                                      abs_lateral)
     steer_rate = np.diff(steer, axis=-1) / np.diff(t, axis=-1)
     return {
         "recovered": recovered,
         "time_to_recovery_s": ttr,
-        "peak_lateral_deviation_m": np.abs(lateral_error).max(axis=-1),
+        "peak_lateral_deviation_m": abs_lateral.max(axis=-1),
         "final_lateral_error_m": lateral_error[..., -1],
         "final_heading_error_rad": heading_error[..., -1],
         "peak_yaw_rate_rad_s": np.abs(wz).max(axis=-1),
-        "peak_sideslip_rad": np.abs(np.arctan2(vy, vx)).max(axis=-1),
+        "peak_sideslip_rad": peak_sideslip(vx, vy),
         "min_speed_mps": np.hypot(vx, vy).min(axis=-1),
         "max_steer_rad": np.abs(steer).max(axis=-1),
         "max_steer_rate_rad_s": (np.abs(steer_rate).max(axis=-1) if steer_rate.shape[-1]
                                  else np.zeros(steer.shape[:-1])),
         "max_tractive_force_n": np.abs(force).max(axis=-1),
     }
+
+
+def peak_sideslip(vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
+    """max |atan2(vy, vx)| along the last axis. Forward (vx > 0) the angle grows with |vy|/vx,
+    so one arctan at the sample where that ratio peaks gives the same value as one a sample."""
+    if not np.all(vx > 0.0):
+        return np.abs(np.arctan2(vy, vx)).max(axis=-1)
+    abs_vy = np.abs(vy)
+    k = np.argmax(abs_vy / vx, axis=-1)[..., None]
+    return np.arctan2(np.take_along_axis(abs_vy, k, axis=-1),
+                      np.take_along_axis(vx, k, axis=-1))[..., 0]
 
 
 def as_record(metrics: dict[str, np.ndarray]) -> dict[str, object]:

@@ -164,17 +164,20 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
         e_y, e_psi = ReferencePath.straight().errors(col["x"], col["y"], col["psi"])
         metrics = recovery_metrics(col["t"], col["vx"], col["vy"], col["wz"], col["steer"],
                                    col["force"], e_y, e_psi, g.thresholds)
+        # No recovery is NaN in the arrays and null in the rows.
+        ttr = metrics["time_to_recovery_s"]
         columns = {key: values.tolist() for key, values in metrics.items()}
-        for i, (index, run_id) in enumerate(g.runs):
-            row = {"index": index, "run_id": run_id}
-            for key, values in columns.items():
-                v = values[i]
-                row[key] = None if isinstance(v, float) and math.isnan(v) else v
-            low = g.first_kinematic[i] >= 0
-            row["status"] = STATUS_LOW_SPEED if low else STATUS_OK
-            row["kinematic_from_s"] = float(g.first_kinematic[i] * g.h) if low else None
-            row["error"] = None
-            rows.append(row)
+        columns["time_to_recovery_s"] = [None if math.isnan(v) else v for v in ttr.tolist()]
+        low = g.first_kinematic >= 0
+        columns["status"] = np.where(low, STATUS_LOW_SPEED, STATUS_OK).tolist()
+        columns["kinematic_from_s"] = [float(k * g.h) if k >= 0 else None
+                                       for k in g.first_kinematic.tolist()]
+        columns["index"] = [index for index, _ in g.runs]
+        columns["run_id"] = [run_id for _, run_id in g.runs]
+        columns["error"] = [None] * len(g.runs)
+        keys = list(columns)
+        rows.extend(dict(zip(keys, values, strict=True))
+                    for values in zip(*columns.values(), strict=True))
         g.out = None  # the logs are large; the rows are all that is kept
     wall = (time.perf_counter() - chunk.start) / max(chunk.size, 1)
     for row in rows:
