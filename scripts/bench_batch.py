@@ -8,7 +8,10 @@ The batch runs twice: ``run_batch`` in this process, warm like the kernel before
 ratio, target >= 0.8), and the command in a new process (the wall time, target <= 30 s on 2
 cores).
 
-Run:  python scripts/bench_batch.py [--runs 10000] [--workers 2]
+With ``--sumo``: instead, scenarios/experiments/sumo_density.toml (40 SUMO runs) with one
+worker process and with two, side by side (target: two >= 1.7x faster).
+
+Run:  python scripts/bench_batch.py [--runs 10000] [--workers 2] [--sumo]
 """
 
 from __future__ import annotations
@@ -68,11 +71,32 @@ def kernel_only(experiment_path: Path, workers: int) -> tuple[float, int]:
     return time.perf_counter() - start, steps * len(scenarios)
 
 
+def sumo_scaling() -> None:
+    experiment = REPO / "scenarios" / "experiments" / "sumo_density.toml"
+    walls = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "postcrash", "batch", str(experiment), "-o",
+                            str(Path(tmp) / f"w{workers}"), "--workers", str(workers)],
+                           check=True, stderr=subprocess.DEVNULL)
+            walls[workers] = time.perf_counter() - start
+    speedup = walls[1] / walls[2]
+    print(f"postcrash batch, SUMO backend: {experiment.name} (40 runs)\n")
+    print(f"1 worker   {walls[1]:8.1f} s")
+    print(f"2 workers  {walls[2]:8.1f} s   speed-up {speedup:.2f}x  target >= 1.7: "
+          f"{'PASS' if speedup >= 1.7 else 'FAIL'}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=10000)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--sumo", action="store_true")
     args = parser.parse_args()
+    if args.sumo:
+        sumo_scaling()
+        return
     with tempfile.TemporaryDirectory() as tmp:
         text = EXPERIMENT.read_text().replace("runs = 2000", f"runs = {args.runs}")
         text = text.replace('base = "../', f'base = "{EXPERIMENT.parent.parent}/')
