@@ -41,7 +41,8 @@ def kernel_only(experiment_path: Path, workers: int) -> tuple[float, int]:
     """The kernel on the experiment's runs, in the batch's chunks; returns (wall s, steps)."""
     experiment = load_experiment(experiment_path)
     numba.set_num_threads(workers)
-    scenarios = [validate(experiment.scenario_data(r), "bench") for r in experiment.plan()]
+    scenarios = [validate(experiment.scenario_data(experiment.values(r)), "bench")
+                 for r in experiment.plan()]
     s0 = scenarios[0]
     steps = round(s0.duration / s0.substep)
     per_log = round(s0.log_interval / s0.substep)

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from postcrash.batch import execute
-from postcrash.batch.experiment import load_experiment, plan_values_schema
+from postcrash.batch.experiment import load_experiment
 from postcrash.batch.progress import Progress
 from postcrash.batch.report import figures, summary
 from postcrash.batch.store import ResultStore
@@ -23,31 +23,33 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     if workers < 1:
         raise InputError(f"--workers {workers}: expected at least 1")
     plan = experiment.plan()
-    key_types = plan_values_schema(plan, experiment.keys)
-    store = ResultStore(target, experiment.fingerprint(), key_types, resume, str(path))
+    store = ResultStore(target, experiment.fingerprint(), experiment.key_types(), resume,
+                        str(path))
     todo = [r for r in plan if r.run_id not in store.done]
     if resume:
         print(f"resuming: {len(plan) - len(todo)} of {len(plan)} runs done, {len(todo)} to run",
               file=sys.stderr)
     model = experiment.base.backend == "model"
-    values = {r.run_id: {k: r.values[k] for k in experiment.keys} for r in plan}
-    items = [(r.index, r.run_id, experiment.scenario_data(r)) for r in todo]
-    tasks = execute.tasks_for(items, model, experiment.spec.chunk_size)
     keep = str(target / "runs") if experiment.spec.keep_runs and not model else None
     progress = Progress(len(plan), len(plan) - len(todo))
 
     def on_rows(rows: list[dict]) -> None:
-        progress.add(len(store.write(rows, values)))
+        progress.add(len(store.write(rows)))
 
     base = str(experiment.base_path.parent)
-    if dask is not None:
-        fn = execute.work(model, str(path), base, keep, threads=1)
-        execute.run_on_dask(tasks, fn, on_rows, dask, workers)
-    elif model:
-        execute.run_model_pipelined(tasks, str(path), base, workers, on_rows)
+    size = experiment.spec.chunk_size if model else 1
+    if model and dask is None:
+        # Runs are drawn and laid out chunk by chunk, in the pipeline.
+        chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+        execute.run_model_pipelined(chunks, experiment.item, str(path), base, workers, on_rows)
     else:
-        execute.run_in_pool(tasks, execute.work(model, str(path), base, keep, None), on_rows,
-                            workers)
+        tasks = execute.tasks_for([experiment.item(r) for r in todo], size)
+        if dask is not None:
+            fn = execute.work(model, str(path), base, keep, threads=1)
+            execute.run_on_dask(tasks, fn, on_rows, dask, workers)
+        else:
+            fn = execute.work(model, str(path), base, keep, None)
+            execute.run_in_pool(tasks, fn, on_rows, workers)
     table = store.merge()
     result = summary(table)
     write_json(target / "summary.json", result)

@@ -17,7 +17,7 @@ from functools import partial
 from postcrash.batch.runs import (
     Chunk,
     Item,
-    _error_row,
+    error_row,
     finish_chunk,
     integrate_chunk,
     prepare_chunk,
@@ -34,12 +34,11 @@ class Task:
 
     @property
     def run_ids(self) -> list[str]:
-        return [run_id for _, run_id, _ in self.items]
+        return [run_id for _, run_id, _, _ in self.items]
 
 
-def tasks_for(items: list[Item], model: bool, chunk_size: int) -> list[Task]:
-    """Model-backend runs in chunks for the batch kernel; host-backend runs one a task."""
-    size = chunk_size if model else 1
+def tasks_for(items: list[Item], size: int) -> list[Task]:
+    """Tasks of ``size`` runs: chunks for the batch kernel, one run for a host backend."""
     return [Task(items[i:i + size]) for i in range(0, len(items), size)]
 
 
@@ -58,21 +57,18 @@ def _host_task(task: Task, source: str, base: str, keep: str | None) -> list[dic
     return [run_host_item(item, source, base, keep) for item in task.items]
 
 
-def run_in_process(tasks: list[Task], fn, on_rows) -> None:
-    for task in tasks:
-        on_rows(fn(task))
-
-
-def run_model_pipelined(tasks: list[Task], source: str, base: str, threads: int,
+def run_model_pipelined(chunks: list[list], make_item, source: str, base: str, threads: int,
                         on_rows) -> None:
-    """Model-backend chunks in this process, the next chunk's kernel running (without the GIL,
-    on ``threads`` numba threads) while this thread measures and stores the last one."""
-    def prepare_and_integrate(task: Task) -> Chunk:
-        return integrate_chunk(prepare_chunk(task.items, source, base), threads)
+    """Model-backend chunks in this process: the next chunk is drawn, validated and integrated
+    (the kernel without the GIL, on ``threads`` numba threads) while this thread measures and
+    stores the last one. ``make_item`` turns a chunk's runs into work items."""
+    def prepare_and_integrate(runs: list) -> Chunk:
+        items = [make_item(run) for run in runs]
+        return integrate_chunk(prepare_chunk(items, source, base), threads)
 
     with ThreadPoolExecutor(max_workers=1) as ahead:
-        future = ahead.submit(prepare_and_integrate, tasks[0]) if tasks else None
-        for following in [*tasks[1:], None]:
+        future = ahead.submit(prepare_and_integrate, chunks[0]) if chunks else None
+        for following in [*chunks[1:], None]:
             chunk = future.result()
             future = ahead.submit(prepare_and_integrate, following) if following else None
             on_rows(finish_chunk(chunk))
@@ -106,8 +102,8 @@ def run_in_pool(tasks: list[Task], fn, on_rows, workers: int) -> None:
         # A dead worker breaks the pool and every task in it: run them again, up to a limit.
         for task in [t for t in pending if attempts[id(t)] >= MAX_ATTEMPTS]:
             pending.remove(task)
-            on_rows([_error_row(i, rid, "a worker process died running it "
-                                f"{MAX_ATTEMPTS} times", 0.0) for i, rid, _ in task.items])
+            on_rows([error_row(item, f"a worker process died running it {MAX_ATTEMPTS} times")
+                     for item in task.items])
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -140,8 +136,7 @@ def run_on_dask(tasks: list[Task], fn, on_rows, address: str, workers: int) -> N
                 on_rows(future.result())
             except Exception as e:  # the task failed on every attempt (KilledWorker, ...)
                 task = owner[future.key]
-                on_rows([_error_row(i, rid, f"{type(e).__name__}: {e}", 0.0)
-                         for i, rid, _ in task.items])
+                on_rows([error_row(item, f"{type(e).__name__}: {e}") for item in task.items])
     finally:
         client.close()
         if cluster is not None:

@@ -12,7 +12,6 @@ import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -95,7 +94,7 @@ class ExperimentFile(BaseModel):
 class Run:
     index: int
     run_id: str
-    values: dict[str, Value]
+    point: dict[str, Value]  # the grid keys' values; the others are drawn by Experiment.values
 
 
 @dataclass
@@ -112,28 +111,46 @@ class Experiment:
 
     def plan(self) -> list[Run]:
         """Grid points in the cartesian product of the grids (file order), ``runs`` samples at
-        each; a run's draws come from a generator seeded by (seed, index)."""
+        each."""
         vary = self.spec.vary
         grid_keys = [k for k, d in vary.items() if d.grid is not None]
-        points = list(itertools.product(*(vary[k].grid for k in grid_keys)))
+        points = itertools.product(*(vary[k].grid for k in grid_keys))
         runs = []
         for p, point in enumerate(points):
+            fixed = dict(zip(grid_keys, point, strict=True))
             for sample in range(self.spec.runs):
                 index = p * self.spec.runs + sample
-                rng = np.random.default_rng([self.spec.seed, index])
-                values: dict[str, Value] = {}
-                fixed = dict(zip(grid_keys, point, strict=True))
-                for key, dist in vary.items():
-                    values[key] = fixed[key] if key in fixed else dist.draw(rng)
-                runs.append(Run(index, f"{self.spec.seed}-{index:06d}", values))
+                runs.append(Run(index, f"{self.spec.seed}-{index:06d}", fixed))
         return runs
 
-    def scenario_data(self, run: Run) -> dict:
-        """The base scenario's data with the run's values set (each varied key was checked
-        against the base when the experiment was loaded)."""
+    def values(self, run: Run) -> dict[str, Value]:
+        """The run's value of every varied key: its grid point, and draws from a generator
+        seeded by (seed, index) alone, in the file's order."""
+        rng = np.random.default_rng([self.spec.seed, run.index])
+        return {key: run.point[key] if key in run.point else dist.draw(rng)
+                for key, dist in self.spec.vary.items()}
+
+    def key_types(self) -> dict[str, type]:
+        """The Python type of each varied key's column."""
+        types: dict[str, type] = {}
+        for key, dist in self.spec.vary.items():
+            values = dist.choice if dist.choice is not None else dist.grid
+            kinds = {float} if values is None else {type(v) for v in values}
+            types[key] = (str if str in kinds else bool if kinds == {bool} else
+                          float if float in kinds else int)
+        return types
+
+    def item(self, run: Run) -> tuple[int, str, dict, dict[str, Value]]:
+        """What a worker needs for a run: (index, run id, scenario data, varied values)."""
+        values = self.values(run)
+        return run.index, run.run_id, self.scenario_data(values), values
+
+    def scenario_data(self, values: dict[str, Value]) -> dict:
+        """The base scenario's data with the values set (each varied key was checked against
+        the base when the experiment was loaded)."""
         data = {k: dict(v) if isinstance(v, dict) else copy.deepcopy(v)
                 for k, v in self.base_data.items()}
-        for key, value in run.values.items():
+        for key, value in values.items():
             *sections, name = key.split(".")
             table = data
             for section in sections:
@@ -173,13 +190,3 @@ def load_experiment(path: str | Path) -> Experiment:
                 raise InputError(f"{path}: vary.{key} = {value!r}: the base scenario does not "
                                  f"take it: {e}") from None
     return Experiment(path, spec, base_path, base_data, base)
-
-
-def plan_values_schema(runs: list[Run], keys: list[str]) -> dict[str, Any]:
-    """The Python type of each varied key's column, from the values the plan holds."""
-    types: dict[str, Any] = {}
-    for key in keys:
-        kinds = {type(r.values[key]) for r in runs}
-        types[key] = str if str in kinds else (bool if kinds == {bool} else float
-                                                if float in kinds else int)
-    return types

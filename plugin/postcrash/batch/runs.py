@@ -31,17 +31,18 @@ from postcrash.vehicle import N_PARAMS
 
 STATUS_ERROR = "error"
 
-# One item of work: (run index, run id, scenario data).
-Item = tuple[int, str, dict]
+# One item of work: (run index, run id, scenario data, the varied keys' values).
+Item = tuple[int, str, dict, dict]
 
 
 def _scenario(data: dict, source: str, base: str) -> Scenario:
     return validate(data, source, base=Path(base))
 
 
-def _error_row(index: int, run_id: str, message: str, wall_s: float) -> dict:
-    return {"index": index, "run_id": run_id, "status": STATUS_ERROR, "error": message,
-            "wall_s": wall_s}
+def error_row(item: Item, message: str, wall_s: float = 0.0) -> dict:
+    index, run_id, _, values = item
+    return {**values, "index": index, "run_id": run_id, "status": STATUS_ERROR,
+            "error": message, "wall_s": wall_s}
 
 
 def _scalars(metrics: dict) -> dict:
@@ -52,7 +53,7 @@ def _scalars(metrics: dict) -> dict:
 
 def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
     """One host-backend run (SUMO, highway-env) in this process; never raises."""
-    index, run_id, data = item
+    index, run_id, data, values = item
     start = time.perf_counter()
     try:
         scenario = _scenario(data, f"{source} run {run_id}", base)
@@ -65,10 +66,11 @@ def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
         else:
             with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
                 result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}")
-        row = {"index": index, "run_id": run_id, **_scalars(result.metrics), "error": None}
+        row = {**values, "index": index, "run_id": run_id, **_scalars(result.metrics),
+               "error": None}
     except Exception as e:  # a run that raises is a result, not the batch's end
         message = str(e) if isinstance(e, InputError) else traceback.format_exc(limit=3)
-        return _error_row(index, run_id, message.strip(), time.perf_counter() - start)
+        return error_row(item, message.strip(), time.perf_counter() - start)
     row["wall_s"] = time.perf_counter() - start
     return row
 
@@ -86,7 +88,7 @@ class Group:
 
     h: float
     thresholds: Thresholds
-    runs: list[tuple[int, str]]
+    runs: list[Item]
     arrays: tuple
     out: np.ndarray | None = None
     first_kinematic: np.ndarray | None = None
@@ -104,19 +106,20 @@ def prepare_chunk(items: list[Item], source: str, base: str) -> Chunk:
     """Validate the runs' scenarios and lay out the kernel's arrays (Python, holds the GIL)."""
     start = time.perf_counter()
     errors: list[dict] = []
-    by_key: dict[tuple, list[tuple[int, str, Scenario]]] = {}
-    for index, run_id, data in items:
+    by_key: dict[tuple, list[tuple[Item, Scenario]]] = {}
+    for item in items:
+        index, run_id, data, _ = item
         try:
             scenario = _scenario(data, f"{source} run {run_id}", base)
             if scenario.backend != "model":
                 raise InputError(f"{source} run {run_id}: backend = {scenario.backend!r}: "
                                  "expected 'model' in a model-backend batch")
         except InputError as e:
-            errors.append(_error_row(index, run_id, str(e), 0.0))
+            errors.append(error_row(item, str(e)))
             continue
         key = (scenario.substep, scenario.duration, scenario.log_interval,
                scenario.metrics.thresholds())
-        by_key.setdefault(key, []).append((index, run_id, scenario))
+        by_key.setdefault(key, []).append((item, scenario))
     groups = [_layout(group, *key) for key, group in by_key.items()]
     return Chunk(groups, errors, len(items), start)
 
@@ -130,14 +133,14 @@ def _layout(group, h: float, duration: float, log_interval: float, thresholds) -
     controls = np.empty((n, N_CONTROL))
     models = np.empty(n, dtype=np.int64)
     min_speed = np.empty(n)
-    for i, (_, _, scenario) in enumerate(group):
+    for i, (_, scenario) in enumerate(group):
         states[i] = model_start(scenario).as_array()  # as a single run of the scenario starts
         vehicle = scenario.vehicle.params()
         params[i] = vehicle.as_array()
         controls[i] = scenario.control.law().as_array(vehicle.k_d, float(states[i, 0]))
         models[i] = MODEL_IDS[scenario.model.name]
         min_speed[i] = scenario.model.min_speed
-    return Group(h, thresholds, [(index, run_id) for index, run_id, _ in group],
+    return Group(h, thresholds, [item for item, _ in group],
                  (states, steps, h, models, params, controls, min_speed, per_log))
 
 
@@ -172,12 +175,13 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
         columns["status"] = np.where(low, STATUS_LOW_SPEED, STATUS_OK).tolist()
         columns["kinematic_from_s"] = [float(k * g.h) if k >= 0 else None
                                        for k in g.first_kinematic.tolist()]
-        columns["index"] = [index for index, _ in g.runs]
-        columns["run_id"] = [run_id for _, run_id in g.runs]
+        columns["index"] = [index for index, _, _, _ in g.runs]
+        columns["run_id"] = [run_id for _, run_id, _, _ in g.runs]
         columns["error"] = [None] * len(g.runs)
         keys = list(columns)
-        rows.extend(dict(zip(keys, values, strict=True))
-                    for values in zip(*columns.values(), strict=True))
+        rows.extend({**item[3], **dict(zip(keys, values, strict=True))}
+                    for item, values in zip(g.runs, zip(*columns.values(), strict=True),
+                                            strict=True))
         g.out = None  # the logs are large; the rows are all that is kept
     wall = (time.perf_counter() - chunk.start) / max(chunk.size, 1)
     for row in rows:

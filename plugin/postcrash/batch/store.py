@@ -77,14 +77,13 @@ class ResultStore:
             tables.append(pq.read_table(self.results, schema=self.schema))
         return pa.concat_tables(tables) if tables else self.schema.empty_table()
 
-    def write(self, rows: list[dict[str, Any]], values: dict[str, dict]) -> list[dict]:
+    def write(self, rows: list[dict[str, Any]]) -> list[dict]:
         """Write finished runs as one part, atomically; runs already stored are dropped (a
         task a scheduler ran twice). Returns the rows written."""
         fresh = [r for r in rows if r["run_id"] not in self.done]
         if not fresh:
             return []
-        full = [{**values[r["run_id"]], **r} for r in fresh]
-        table = pa.Table.from_pylist(full, schema=self.schema)
+        table = pa.Table.from_pylist(fresh, schema=self.schema)
         self._count += 1
         path = self.parts / f"part-{os.getpid()}-{self._count:06d}.parquet"
         tmp = path.with_suffix(".tmp")
