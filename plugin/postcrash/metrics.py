@@ -1,7 +1,7 @@
 """Lane-recovery metrics of a run (DESIGN §4), from its logged trajectory.
 
 Every function works along the last axis, so the same code measures one run of shape (T,)
-or a chunk of a batch of shape (N, T).
+or a chunk of a batch of shape (N, T): a compiled pass over each run's samples.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 # A run holds recovery if it stays inside the thresholds this long; float slack for k·h times.
 _TIME_SLACK = 1e-9
@@ -23,26 +24,58 @@ class Thresholds:
     hold_s: float = 2.0
 
 
-def time_to_recovery(t: np.ndarray, lateral_error: np.ndarray, heading_error: np.ndarray,
-                     wz: np.ndarray, thresholds: Thresholds,
-                     abs_lateral: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(recovered, time to recovery): the earliest logged t from which |e_y|, |e_ψ| and |wz|
-    stay inside their thresholds to the end of the run, with at least ``hold_s`` left.
-    Where a run did not recover its time is NaN here; the writers turn it into a null."""
-    if abs_lateral is None:
-        abs_lateral = np.abs(lateral_error)
-    outside = ((abs_lateral > thresholds.lateral_error_m)
-               | (np.abs(heading_error) > math.radians(thresholds.heading_error_deg))
-               | (np.abs(wz) > thresholds.yaw_rate_rad_s))
-    n = outside.shape[-1]
-    # Index of the first sample of the final run of inside samples (n if the last is outside):
-    # n minus the number of trailing inside samples.
-    trailing = np.argmax(outside[..., ::-1], axis=-1)
-    first_inside = np.where(outside.any(axis=-1), n - trailing, 0)
-    t_end = t[..., -1]
-    start = np.take_along_axis(t, np.minimum(first_inside, n - 1)[..., None], axis=-1)[..., 0]
-    recovered = (first_inside < n) & (t_end - start >= thresholds.hold_s - _TIME_SLACK)
-    return recovered, np.where(recovered, start, np.nan)
+# Columns of the kernel's output, one row a run.
+_OUT = ("recovered", "time_to_recovery_s", "peak_lateral_deviation_m", "final_lateral_error_m",
+        "final_heading_error_rad", "peak_yaw_rate_rad_s", "peak_sideslip_rad", "min_speed_mps",
+        "max_steer_rad", "max_steer_rate_rad_s", "max_tractive_force_n")
+
+
+@njit(cache=True, nogil=True)
+def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, lateral_m, heading_rad, yaw_rad_s,
+             hold_s, out):
+    """All metrics of each run (a row of the 2-D inputs) in one pass over its samples."""
+    n_runs, n = t.shape
+    for r in range(n_runs):
+        last_outside = -1
+        peak_ey = peak_wz = max_steer = max_rate = max_force = 0.0
+        min_speed = math.inf
+        # Forward (vx > 0), |atan2(vy, vx)| grows with |vy|/vx: one arctan at the peak ratio.
+        peak_ratio, k_ratio, peak_back = -1.0, -1, 0.0
+        for k in range(n):
+            a_ey, a_wz = abs(e_y[r, k]), abs(wz[r, k])
+            if a_ey > lateral_m or abs(e_psi[r, k]) > heading_rad or a_wz > yaw_rad_s:
+                last_outside = k
+            peak_ey = max(peak_ey, a_ey)
+            peak_wz = max(peak_wz, a_wz)
+            u, v = vx[r, k], vy[r, k]
+            if u > 0.0:
+                ratio = abs(v) / u
+                if ratio > peak_ratio:
+                    peak_ratio, k_ratio = ratio, k
+            else:
+                peak_back = max(peak_back, abs(math.atan2(v, u)))
+            min_speed = min(min_speed, math.hypot(u, v))
+            max_steer = max(max_steer, abs(steer[r, k]))
+            max_force = max(max_force, abs(force[r, k]))
+            if k > 0:
+                rate = abs((steer[r, k] - steer[r, k - 1]) / (t[r, k] - t[r, k - 1]))
+                max_rate = max(max_rate, rate)
+        peak_forward = (math.atan2(abs(vy[r, k_ratio]), vx[r, k_ratio]) if k_ratio >= 0
+                        else 0.0)
+        first_inside = last_outside + 1
+        recovered = (first_inside < n
+                     and t[r, n - 1] - t[r, first_inside] >= hold_s - _TIME_SLACK)
+        out[r, 0] = 1.0 if recovered else 0.0
+        out[r, 1] = t[r, first_inside] if recovered else math.nan
+        out[r, 2] = peak_ey
+        out[r, 3] = e_y[r, n - 1]
+        out[r, 4] = e_psi[r, n - 1]
+        out[r, 5] = peak_wz
+        out[r, 6] = max(peak_forward, peak_back)
+        out[r, 7] = min_speed
+        out[r, 8] = max_steer
+        out[r, 9] = max_rate
+        out[r, 10] = max_force
 
 
 def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarray,
@@ -51,37 +84,30 @@ def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarr
     """The §4 ego metrics, each an array over the leading axes (a 0-d array for one run).
 
     Peaks are taken over the logged samples; the steering rate is the finite difference of
-    consecutive samples.
+    consecutive samples. Time to recovery is the earliest logged t from which |e_y|, |e_ψ| and
+    |wz| stay inside their thresholds to the end of the run, with at least ``hold_s`` left; NaN
+    where a run did not recover (the writers turn it into a null).
     """
-    abs_lateral = np.abs(lateral_error)
-    recovered, ttr = time_to_recovery(t, lateral_error, heading_error, wz, thresholds,
-                                      abs_lateral)
-    steer_rate = np.diff(steer, axis=-1) / np.diff(t, axis=-1)
-    return {
-        "recovered": recovered,
-        "time_to_recovery_s": ttr,
-        "peak_lateral_deviation_m": abs_lateral.max(axis=-1),
-        "final_lateral_error_m": lateral_error[..., -1],
-        "final_heading_error_rad": heading_error[..., -1],
-        "peak_yaw_rate_rad_s": np.abs(wz).max(axis=-1),
-        "peak_sideslip_rad": peak_sideslip(vx, vy),
-        "min_speed_mps": np.hypot(vx, vy).min(axis=-1),
-        "max_steer_rad": np.abs(steer).max(axis=-1),
-        "max_steer_rate_rad_s": (np.abs(steer_rate).max(axis=-1) if steer_rate.shape[-1]
-                                 else np.zeros(steer.shape[:-1])),
-        "max_tractive_force_n": np.abs(force).max(axis=-1),
-    }
+    lead = np.shape(t)[:-1]
+    n = np.shape(t)[-1]
+    # Views, not copies: a batch's columns are strided slices of the kernel's log.
+    rows = [np.asarray(a, dtype=np.float64).reshape(-1, n)
+            for a in (t, vx, vy, wz, steer, force, lateral_error, heading_error)]
+    out = np.empty((rows[0].shape[0], len(_OUT)))
+    _measure(*rows, thresholds.lateral_error_m, math.radians(thresholds.heading_error_deg),
+             thresholds.yaw_rate_rad_s, thresholds.hold_s, out)
+    metrics = {name: out[:, i].reshape(lead) for i, name in enumerate(_OUT)}
+    metrics["recovered"] = metrics["recovered"].astype(bool)
+    return metrics
 
 
-def peak_sideslip(vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
-    """max |atan2(vy, vx)| along the last axis. Forward (vx > 0) the angle grows with |vy|/vx,
-    so one arctan at the sample where that ratio peaks gives the same value as one a sample."""
-    if not np.all(vx > 0.0):
-        return np.abs(np.arctan2(vy, vx)).max(axis=-1)
-    abs_vy = np.abs(vy)
-    k = np.argmax(abs_vy / vx, axis=-1)[..., None]
-    return np.arctan2(np.take_along_axis(abs_vy, k, axis=-1),
-                      np.take_along_axis(vx, k, axis=-1))[..., 0]
+def time_to_recovery(t: np.ndarray, lateral_error: np.ndarray, heading_error: np.ndarray,
+                     wz: np.ndarray, thresholds: Thresholds) -> tuple[np.ndarray, np.ndarray]:
+    """(recovered, time to recovery) alone, as ``recovery_metrics`` gives them."""
+    zeros = np.zeros(np.shape(t))
+    m = recovery_metrics(t, zeros + 1.0, zeros, wz, zeros, zeros, lateral_error,
+                         heading_error, thresholds)
+    return m["recovered"], m["time_to_recovery_s"]
 
 
 def as_record(metrics: dict[str, np.ndarray]) -> dict[str, object]:

@@ -74,7 +74,8 @@ class ReferencePath:
         if len(self._length) == 1:
             # One segment is a whole line (both ends extend): no nearest segment to look for.
             (x0, y0), (dx, dy) = self._start[0], self._dir[0]
-            lateral = dx * (y - y0) - dy * (x - x0)
+            # Along +x (the model backend's path) that is y - y0, bit for bit, in one pass.
+            lateral = y - y0 if (dx, dy) == (1.0, 0.0) else dx * (y - y0) - dy * (x - x0)
             return lateral, wrap_angle(np.asarray(psi) - self._heading[0])
         rx = x[..., None] - self._start[:, 0]
         ry = y[..., None] - self._start[:, 1]

@@ -86,7 +86,7 @@ class ExperimentFile(BaseModel):
     runs: int = Field(ge=1)  # samples at each grid point
     seed: int = Field(ge=0)
     vary: dict[str, Distribution] = {}
-    chunk_size: int = Field(default=500, ge=1)  # model backend: runs a kernel call
+    chunk_size: int = Field(default=250, ge=1)  # model backend: runs a kernel call
     keep_runs: bool = False  # host backends: keep each run's folder under DIR/runs/
 
 
