@@ -1,5 +1,6 @@
 """Small experiments of our own for the batch tests."""
 
+import signal
 import subprocess
 import sys
 import time
@@ -33,9 +34,16 @@ def write_experiment(folder: Path, body: str, base: str | None = None) -> Path:
     return path
 
 
+def _interruptible() -> None:
+    # A job a non-interactive shell starts in the background ignores SIGINT, and Python keeps
+    # it ignored; a user's postcrash in a terminal does not.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_batch(*args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "postcrash", "batch", *map(str, args)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
 
 
 def wait_for_parts(folder: Path, count: int, timeout_s: float = 120.0) -> None:
