@@ -10,6 +10,7 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
+from postcrash.batch.experiment import load_experiment
 from postcrash.paper import paper_scenario
 from postcrash.runner import run_scenario
 
@@ -68,6 +69,25 @@ def test_a_batch_row_is_the_single_run_of_its_scenario(impacts):
     single = run_scenario(type(scenario).model_validate(data)).metrics
     for key, value in single.items():
         assert row[key] == value, key
+
+
+@pytest.mark.parametrize(("name", "runs", "keys"), [
+    ("impacts_case2", 2000, ["collision.vy0", "collision.wz0"]),
+    ("vehicles", 200, ["vehicle.preset", "vehicle.mass_scale"]),
+    ("sumo_density", 40, ["sumo.scale", "sumo.seed"]),
+])
+def test_the_shipped_experiments_plan_their_runs(name, runs, keys):
+    experiment = load_experiment(SCENARIOS / "experiments" / f"{name}.toml")
+    plan = experiment.plan()
+    assert len(plan) == runs and experiment.keys == keys
+    assert len({r.run_id for r in plan}) == runs
+    # The same run draws the same values whatever else is in the plan.
+    assert experiment.values(plan[7]) == experiment.values(plan[7])
+    if name == "vehicles":
+        masses = [experiment.values(r)["vehicle.mass_scale"] for r in plan]
+        assert 0.8 <= min(masses) and max(masses) <= 1.2
+        assert {experiment.values(r)["vehicle.preset"] for r in plan} == {
+            "paper", "commonroad_ford_escort", "commonroad_bmw_320i", "commonroad_vw_vanagon"}
 
 
 def test_a_run_that_raises_is_an_error_row_and_the_batch_goes_on(tmp_path):

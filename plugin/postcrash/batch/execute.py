@@ -32,10 +32,6 @@ MAX_ATTEMPTS = 3
 class Task:
     items: list[Item]
 
-    @property
-    def run_ids(self) -> list[str]:
-        return [run_id for _, run_id, _, _ in self.items]
-
 
 def tasks_for(items: list[Item], size: int) -> list[Task]:
     """Tasks of ``size`` runs: chunks for the batch kernel, one run for a host backend."""
