@@ -72,6 +72,15 @@ def plot_paths(curves: Sequence[Curve], title: str, path: Path) -> None:
     _save(fig, path)
 
 
+def _offset(polyline: np.ndarray, distance: float) -> np.ndarray:
+    """The polyline moved ``distance`` to its left (a lane edge from its centreline)."""
+    seg = np.diff(polyline, axis=0)
+    normal = np.column_stack([-seg[:, 1], seg[:, 0]]) / np.hypot(*seg.T)[:, None]
+    # At each vertex the mean of its segments' normals; the ends take their one segment's.
+    at_vertex = np.vstack([normal[:1], 0.5 * (normal[:-1] + normal[1:]), normal[-1:]])
+    return polyline + distance * at_vertex
+
+
 def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
                   radius_m: float = 40.0) -> None:
     """Top-down view of a SUMO run: the lanes, each struck vehicle's path, and the traces of the
@@ -92,10 +101,10 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
     traj = first.takeover.trajectory()
     x_lo, x_hi = float(traj["x"].min()) - 60.0, float(traj["x"].max()) + 60.0
     for shape, width in first.road:
-        sx, sy = np.asarray(shape).T
-        ax.plot(sx, sy, color="0.75", lw=0.8, ls="--")
+        centre = np.asarray(shape, dtype=float)
+        ax.plot(*centre.T, color="0.75", lw=0.8, ls="--")
         for side in (-0.5, 0.5):
-            ax.plot(sx, sy + side * width, color="0.4", lw=0.6)
+            ax.plot(*_offset(centre, side * width).T, color="0.4", lw=0.6)
     for run in runs:
         tr = run.takeover.trajectory()
         t0, t1 = run.impact_time, run.impact_time + float(tr["t"][-1])

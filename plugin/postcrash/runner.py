@@ -23,8 +23,8 @@ class RunResult:
     scenario: Scenario
     metrics: dict[str, object]
     trajectory: dict[str, np.ndarray] | None
-    # Host backends with several impacts: each struck vehicle's metrics and trajectory.
-    events: list[dict[str, object]] = field(default_factory=list)
+    # Host backends with several impacts: each struck vehicle's trajectory (its metrics are in
+    # metrics["events"]).
     trajectories: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
@@ -76,7 +76,7 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
     metrics = dict(events[0])
     if len(events) > 1:
         metrics["events"] = events
-    result = RunResult(scenario, metrics, trajectories[primary.vid], events, trajectories)
+    result = RunResult(scenario, metrics, trajectories[primary.vid], trajectories)
     from postcrash.plots import plot_sumo_run
 
     plot_sumo_run(folder / "fcd.parquet", runs, folder / "run.png", scenario.name)

@@ -318,10 +318,10 @@ def validate(data: dict, source: str, with_sets: bool = False,
         return Scenario.model_validate(data, context={"base": str(base)})
     except ValidationError as e:
         where = f"{source} (with --set)" if with_sets else source
-        raise InputError(_describe(e.errors()[0], data, where)) from None
+        raise InputError(_describe(e.errors()[0], where)) from None
 
 
-def _describe(err: dict, data: dict, source: str) -> str:
+def _describe(err: dict, source: str) -> str:
     # A union's branch names itself in the location ("CollisionSection", "list[...]"): drop it.
     loc: list[str] = []
     for part in err["loc"]:

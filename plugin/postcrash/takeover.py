@@ -55,6 +55,7 @@ class Takeover:
         self._model = MODEL_IDS[model]
         self._params = vehicle.as_array()
         self._control = law.as_array(vehicle.k_d, start.vx)
+        self.start = start
         self._state = start.as_array()
         self._h = substep
         self._steps_per_log = steps_in(log_interval, substep, "log_interval")

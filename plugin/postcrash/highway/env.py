@@ -343,7 +343,7 @@ class CollisionRecoveryEnv(HighwayEnv):
             record["status"] = self.status
         record.update({
             "impact_time_s": self.impact_time,
-            "vx0_mps": float(self.takeover.trajectory()["vx"][0]),
+            "vx0_mps": self.takeover.start.vx,
             "lane_at_impact": list(self.impact_lane),
             "lane_at_end": list(self.vehicle.lane_index),
             "back_in_original_lane": tuple(self.vehicle.lane_index) == tuple(self.impact_lane),

@@ -205,7 +205,7 @@ class EgoRun:
         record.update({
             "vehicle": self.vid,
             "impact_time_s": self.impact_time,
-            "vx0_mps": float(self.takeover.trajectory()["vx"][0]),
+            "vx0_mps": self.takeover.start.vx,
             "lane_at_impact": self.lane_at_impact,
             "lane_at_end": self.final_lane,
             "back_in_original_lane": self.final_lane == self.lane_at_impact,
