@@ -1,8 +1,27 @@
-"""The reference path a run is measured against: a lane centreline as a polyline."""
+"""The reference path a run is measured against and steered along: a lane centreline as a
+polyline, smoothed where it comes from a road network (DESIGN §2)."""
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.interpolate import make_splprep
+from scipy.ndimage import gaussian_filter1d
+
+# Columns of the table the compiled kernels read a path from (``ReferencePath.table``): the
+# vertices' position, the path's direction there (unwrapped along the path), the curvature for
+# control, and the station.
+PX, PY, PTHETA, PKAPPA, PS = range(5)
+N_PATH = 5
+
+# Smoothing a lane centreline: the spline stays about this close (RMS) to the polyline it
+# smooths, so that a vehicle SUMO drives along the polyline measures a few cm from it at most.
+SMOOTH_RMS_M = 0.01
+_DENSIFY_M = 2.0  # polyline points at most this far apart before the spline fit
+_SAMPLE_M = 1.0  # spacing of the smoothed path's vertices
+# The curvature for control is the spline's averaged over this length (a Gaussian's standard
+# deviation): the steering follows the road's bends, not the spline's wiggles at a kink.
+KAPPA_SMOOTH_M = 5.0
+_COLLINEAR_M = 1e-6
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -21,7 +40,10 @@ class ReferencePath:
     """A polyline in the world frame, extended beyond its ends along its first and last
     segments, so that a vehicle pushed past either end still has a defined error."""
 
-    def __init__(self, points: np.ndarray) -> None:
+    def __init__(self, points: np.ndarray, heading: np.ndarray | None = None,
+                 curvature: np.ndarray | None = None) -> None:
+        """``heading`` and ``curvature`` at the points (a smoothed path knows them); without
+        them the path's direction at a vertex is the bisector of its segments and κ is 0."""
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
             raise ValueError(f"a reference path needs at least two (x, y) points, got {pts.shape}")
@@ -43,6 +65,46 @@ class ReferencePath:
         bisector[reversal] = self._dir[1:][reversal]
         norm[reversal] = 1.0
         self._vertex_dir = bisector / norm[:, None]
+        vertex = np.concatenate([[True], keep])
+        self.points = pts[vertex]
+        if heading is None:
+            inner = np.arctan2(self._vertex_dir[:, 1], self._vertex_dir[:, 0])
+            heading = np.unwrap(np.concatenate([self._heading[:1], inner, self._heading[-1:]]))
+        else:
+            heading = np.asarray(heading, dtype=np.float64)[vertex]
+        self.heading_at_points = heading
+        self.curvature = (np.zeros(len(self.points)) if curvature is None
+                          else np.asarray(curvature, dtype=np.float64)[vertex])
+
+    @classmethod
+    def smoothed(cls, points: np.ndarray, rms_m: float = SMOOTH_RMS_M) -> ReferencePath:
+        """A lane's centreline through ``points`` (SUMO lane shapes joined along a route, an
+        OpenStreetMap polyline with kinks), smoothed by a parametric cubic smoothing spline
+        (scipy) whose RMS distance from the polyline is ``rms_m``, sampled every metre.
+        A straight polyline stays exactly the straight line."""
+        pts = _densify(np.asarray(points, dtype=np.float64), _DENSIFY_M)
+        if len(pts) < 2:
+            raise ValueError(f"a reference path needs two distinct points, got {len(pts)}")
+        chord = pts[-1] - pts[0]
+        normal = np.array([-chord[1], chord[0]]) / max(np.hypot(*chord), 1e-300)
+        if len(pts) < 4 or np.abs((pts - pts[0]) @ normal).max() < _COLLINEAR_M:
+            return cls(pts[[0, -1]] if len(pts) >= 2 else pts)
+        station = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        spline, _ = make_splprep([pts[:, 0], pts[:, 1]], u=station, s=len(pts) * rms_m ** 2)
+        s = np.linspace(0.0, station[-1], max(2, int(np.ceil(station[-1] / _SAMPLE_M)) + 1))
+        xy, d1, d2 = spline(s), spline.derivative(1)(s), spline.derivative(2)(s)
+        heading = np.unwrap(np.arctan2(d1[1], d1[0]))
+        kappa = (d1[0] * d2[1] - d1[1] * d2[0]) / np.hypot(d1[0], d1[1]) ** 3
+        kappa = gaussian_filter1d(kappa, KAPPA_SMOOTH_M / (s[1] - s[0]), mode="nearest")
+        return cls(xy.T, heading=heading, curvature=kappa)
+
+    def table(self) -> np.ndarray:
+        """The path for the compiled kernels, one row a vertex (columns PX ... PS)."""
+        out = np.empty((len(self.points), N_PATH))
+        out[:, PX], out[:, PY] = self.points[:, 0], self.points[:, 1]
+        out[:, PTHETA], out[:, PKAPPA] = self.heading_at_points, self.curvature
+        out[:, PS] = np.concatenate([[0.0], np.cumsum(self._length)])
+        return out
 
     @classmethod
     def straight(cls, x0: float = 0.0, y0: float = 0.0, heading: float = 0.0) -> ReferencePath:
@@ -107,3 +169,16 @@ class ReferencePath:
             lateral_error = np.where(at_vertex, corner_error, lateral_error)
             heading = np.where(at_vertex, np.arctan2(vdir[..., 1], vdir[..., 0]), heading)
         return lateral_error, wrap_angle(np.asarray(psi) - heading)
+
+
+def _densify(points: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline with points at most ``spacing`` apart, repeated points dropped."""
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise ValueError(f"a reference path needs (x, y) points, got {points.shape}")
+    length = np.hypot(*np.diff(points, axis=0).T)
+    points = points[np.concatenate([[True], length > 0.0])]
+    out = [points[:1]]
+    for start, end in zip(points[:-1], points[1:], strict=True):
+        n = max(1, int(np.ceil(np.hypot(*(end - start)) / spacing)))
+        out.append(start + (end - start) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)
