@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from postcrash import control
-from postcrash.control import PRESETS, RecoveryLaw, law, pulse
+from postcrash.control import PRESETS, RecoveryLaw, heuristic, law, pulse
 from postcrash.vehicle import PRESETS as VEHICLES
 
 K_D = VEHICLES["paper"].k_d
@@ -148,7 +148,7 @@ def test_control_array_layout():
     c = p.as_array(K_D, VX0)
     assert c.shape == (control.N_CONTROL,) and c.dtype == np.float64
     assert c[control.KIND] == control.HEURISTIC
-    names = ("K_DIR", "A1_DEG", "K1", "TAU0", "TAU1", "TAU2", "TAU3", "A_C", "TAU_C1", "TAU_C2",
-             "F_I")
+    names = ("K_DIR", "A1_DEG", "K1", "TAU0", "TAU1", "TAU2", "TAU3", "A_C", "TAU_C1", "TAU_C2")
     for value, name in enumerate(names, start=1):
-        assert c[getattr(control, name)] == float(value), name
+        assert c[getattr(heuristic, name)] == float(value), name
+    assert c[control.F_I] == 11.0

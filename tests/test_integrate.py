@@ -6,14 +6,16 @@ from scipy.integrate import solve_ivp
 
 from postcrash import control, integrate, models
 from postcrash.control import PRESETS as LAWS
-from postcrash.control import RecoveryLaw
+from postcrash.control import RecoveryLaw, heuristic
 from postcrash.integrate import FORCE, PSI, STEER, VX, VY, WZ, X, Y
+from postcrash.path import ReferencePath
 from postcrash.vehicle import PRESETS as VEHICLES
 
 PAPER = VEHICLES["paper"]
 CASES = {1: (20.0, 0.0), 2: (10.0, 0.35)}  # (vy0, wz0) at vx0 = 30 m/s
 MODEL_NAMES = {models.GENERALIZED: "generalized", models.REFERENCE_3DOF: "reference"}
 SMALLEST_NORMAL = 2.2250738585072014e-308
+STRAIGHT = ReferencePath.straight().table()  # the paper's path Y = 0
 
 
 def case_start(case: int, vx0: float = 30.0) -> np.ndarray:
@@ -32,9 +34,11 @@ def run(start, model, law, h, n, *, params=PAPER, steps_per_log=1, min_speed=1.0
     """One run from t = 0 as the batch kernel does it: row 0 is the start."""
     state = np.array(start, dtype=np.float64)
     out = integrate.new_log(n // steps_per_log + 1)
-    integrate.log_state(state, 0, h, law, out, 0)
+    cs = np.zeros(control.N_CSTATE)
+    integrate.log_state(state, 0, h, params.as_array(), law, cs, STRAIGHT, out, 0)
     rows, first_kinematic = integrate.run_steps(state, 0, n, h, model, params.as_array(), law,
-                                                min_speed, steps_per_log, out, 1)
+                                                cs, STRAIGHT, min_speed, steps_per_log, out,
+                                                1)
     assert rows == len(out)
     return state, out, first_kinematic
 
@@ -62,7 +66,7 @@ def test_rk4_is_fourth_order(model):
     # Case 2 over [0, 3] s: steering starts at tau0 = 1 s, a step boundary for every h below.
     law = paper_law(2, model)
     start = case_start(2)
-    assert law[control.TAU0] == 1.0
+    assert law[heuristic.TAU0] == 1.0
     exact = reference_solution(start, model, law, [0.0, 1.0, 3.0])
     errors = []
     for h in (4e-3, 2e-3, 1e-3):
@@ -94,12 +98,13 @@ def cut_run(start, model, law, h, n, chunk, steps_per_log, params=PAPER, min_spe
     """The same run cut into host steps of ``chunk`` sub-steps, as Takeover.advance does."""
     state = np.array(start, dtype=np.float64)
     out = integrate.new_log(n // steps_per_log + 1)
-    integrate.log_state(state, 0, h, law, out, 0)
+    cs = np.zeros(control.N_CSTATE)
+    integrate.log_state(state, 0, h, params.as_array(), law, cs, STRAIGHT, out, 0)
     row, k, first_kinematic = 1, 0, -1
     while k < n:
         m = min(chunk, n - k)
-        row, fk = integrate.run_steps(state, k, m, h, model, params.as_array(), law, min_speed,
-                                      steps_per_log, out, row)
+        row, fk = integrate.run_steps(state, k, m, h, model, params.as_array(), law, cs,
+                                      STRAIGHT, min_speed, steps_per_log, out, row)
         if first_kinematic < 0 and fk >= 0:
             first_kinematic = fk
         k += m
@@ -147,8 +152,9 @@ def test_batch_rows_are_bit_identical_to_single_runs():
     min_speed = np.ones(len(runs))
     out = np.empty((len(runs), n // steps_per_log + 1, integrate.N_LOG))
     first_kinematic = np.full(len(runs), -7, dtype=np.int64)
-    integrate.integrate_batch(states, n, h, model_ids, params, controls, min_speed,
-                              steps_per_log, out, first_kinematic)
+    cstates = np.zeros((len(runs), control.N_CSTATE))
+    integrate.integrate_batch(states, n, h, model_ids, params, controls, cstates, STRAIGHT,
+                              min_speed, steps_per_log, out, first_kinematic)
     for i, (start, model, law, veh) in enumerate(runs):
         state, log, fk = run(start, model, law, h, n, params=veh, steps_per_log=steps_per_log)
         np.testing.assert_array_equal(out[i], log, err_msg=f"run {i}")
@@ -180,7 +186,7 @@ def test_run_steps_from_an_offset_logs_only_at_multiples():
     state = case_start(1)
     out = np.full((5, integrate.N_LOG), np.nan)
     row, _ = integrate.run_steps(state, 3, 25, 1e-3, models.GENERALIZED, PAPER.as_array(), law,
-                                 1.0, 10, out, 2)
+                                 np.zeros(control.N_CSTATE), STRAIGHT, 1.0, 10, out, 2)
     assert row == 4  # steps ending at 10 and 20 (of 4..28)
     np.testing.assert_array_equal(out[2:4, integrate.T], [10e-3, 20e-3])
     assert np.isnan(out[[0, 1, 4]]).all()

@@ -13,7 +13,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from postcrash.control import law
+from postcrash.control.kernel import inputs, update
+from postcrash.control.layout import NEXT_K
 from postcrash.models import dynamic, kinematic, planar
 
 # Columns of a log row.
@@ -66,14 +67,14 @@ def _stage(kin, model, vx, vy, wz, sin_psi, cos_psi, d, f, p):
 
 
 @njit(cache=True, inline="always")
-def _rk4(kin, model, vx, vy, wz, x, y, psi, k, h, p, c, d0, f0):
-    """One classic RK4 step from t = k·h; the law at the step's start (d0, f0) is passed in.
+def _rk4(kin, model, vx, vy, wz, x, y, psi, k, h, p, c, cs, d0, f0):
+    """One classic RK4 step from t = k·h; the inputs at the step's start (d0, f0) are passed in.
 
-    Returns the new state, the least vx any stage saw, and the law at the step's end.
+    Returns the new state, the least vx any stage saw, and the inputs at the step's end.
     """
     half = 0.5 * h
-    d_half, f_half = law((k + 0.5) * h, c)
-    d_end, f_end = law((k + 1) * h, c)
+    d_half, f_half = inputs((k + 0.5) * h, c, cs)
+    d_end, f_end = inputs((k + 1) * h, c, cs)
     s1, c1 = math.sin(psi), math.cos(psi)
     a1, b1, g1, u1, v1, w1 = _stage(kin, model, vx, vy, wz, s1, c1, d0, f0, p)
     vx2 = vx + half * a1
@@ -117,39 +118,38 @@ def _params(a):
     return a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9]
 
 
-@njit(cache=True, inline="always")
-def _control(a):
-    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
-            a[13])
-
-
 @njit(cache=True)
-def run_steps(state, k0, n, h, model, params, control, min_speed, steps_per_log, out, row):
+def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_log, out, row):
     """Advance ``state`` (vx, vy, wz, x, y, ψ; updated in place) by n RK4 steps from global
     step k0, logging into ``out[row:]`` after every step whose end is a multiple of
     steps_per_log.
 
+    ``c`` is the run's control record and ``cs`` its control state (updated in place, kept by
+    the caller between calls); the controller is updated at the start of every step its rate
+    falls on, from the state there, and reads its errors from ``path`` (a path table).
     A step starting below min_speed, or one whose stages would fall below half of it, is taken
     by the kinematic model (DESIGN §3.5): no stage ever divides by a vanishing vx.
     Returns (next free row, first global step taken kinematically or -1).
     """
     p = _params(params)
-    c = _control(control)
     vx, vy, wz, x, y, psi = state[0], state[1], state[2], state[3], state[4], state[5]
     first_kinematic = -1
     vx_floor = 0.5 * min_speed
-    d, f = law(k0 * h, c)
+    d, f = inputs(k0 * h, c, cs)
     # Steps left until the next log row: a countdown, not a modulo each step.
     until_log = steps_per_log - k0 % steps_per_log
     for k in range(k0, k0 + n):
+        if k >= cs[NEXT_K]:
+            update(k, h, c, cs, vx, vy, wz, x, y, psi, p, path)
+            d, f = inputs(k * h, c, cs)
         ok = False
         if vx >= min_speed:
             nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(False, model, vx, vy, wz, x, y,
-                                                                 psi, k, h, p, c, d, f)
+                                                                 psi, k, h, p, c, cs, d, f)
             ok = least_vx >= vx_floor and math.isfinite(nvx + nvy + nwz + nx + ny + npsi)
         if not ok:
             nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(True, model, vx, vy, wz, x, y,
-                                                                 psi, k, h, p, c, d, f)
+                                                                 psi, k, h, p, c, cs, d, f)
             _, nvy, nwz = kinematic(nvx, nd, nf, p)
             if first_kinematic < 0:
                 first_kinematic = k
@@ -166,25 +166,32 @@ def run_steps(state, k0, n, h, model, params, control, min_speed, steps_per_log,
 
 
 @njit(cache=True)
-def log_state(state, k, h, control, out, row):
-    """Write the log row of ``state`` at global step k (t = k·h)."""
-    d, f = law(k * h, _control(control))
+def log_state(state, k, h, params, c, cs, path, out, row):
+    """Write the log row of ``state`` at global step k (t = k·h), after the controller's update
+    if one falls on k (the start of a run)."""
+    if k >= cs[NEXT_K]:
+        update(k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5],
+               _params(params), path)
+    d, f = inputs(k * h, c, cs)
     _log_row(out, row, k * h, state[0], state[1], state[2], state[3], state[4], state[5], d, f)
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def integrate_batch(states, n, h, models, params, controls, min_speed, steps_per_log, out,
-                    first_kinematic):
+def integrate_batch(states, n, h, models, params, controls, cstates, path, min_speed,
+                    steps_per_log, out, first_kinematic):
     """Integrate N independent runs from t = 0 for n steps each, in parallel; without the GIL,
-    so a caller's other thread can measure the last chunk meanwhile.
+    so a caller's other thread can measure the last chunk meanwhile. Every run steers along the
+    same path table.
 
-    states (N, 6) is advanced in place; out (N, n // steps_per_log + 1, N_LOG) receives each
-    run's log from t = 0; first_kinematic (N,) the first step taken kinematically, or -1.
+    states (N, 6) and cstates (N, N_CSTATE) are advanced in place; out (N, n // steps_per_log
+    + 1, N_LOG) receives each run's log from t = 0; first_kinematic (N,) the first step taken
+    kinematically, or -1.
     """
     for r in prange(states.shape[0]):
-        log_state(states[r], 0, h, controls[r], out[r], 0)
+        log_state(states[r], 0, h, params[r], controls[r], cstates[r], path, out[r], 0)
         _, first_kinematic[r] = run_steps(states[r], 0, n, h, models[r], params[r], controls[r],
-                                          min_speed[r], steps_per_log, out[r], 1)
+                                          cstates[r], path, min_speed[r], steps_per_log, out[r],
+                                          1)
 
 
 def new_log(n_rows: int) -> np.ndarray:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from postcrash.control import ControlSpec
 from postcrash.outputs import output_dir, write_json, write_table
 from postcrash.path import ReferencePath
 from postcrash.scenario import Scenario
@@ -36,10 +37,23 @@ def model_start(scenario: Scenario) -> EgoState:
     return EgoState(vx=c.vx0, vy=vy0, wz=wz0, x=0.0, y=0.0, psi=0.0)
 
 
+def resolve_control(scenario: Scenario, start: EgoState) -> ControlSpec:
+    """The scenario's controller for a model-backend run from ``start``: "tuned" tuned."""
+    spec = scenario.control.spec()
+    if spec.kind != "tuned":
+        return spec
+    from postcrash.control.tune import tune
+
+    return tune(spec, vehicle=scenario.vehicle.params(), model=scenario.model.name, start=start,
+                duration=scenario.duration, thresholds=scenario.metrics.thresholds(),
+                min_speed=scenario.model.min_speed).spec
+
+
 def model_takeover(scenario: Scenario) -> Takeover:
     """The model backend's run, on the path Y = 0."""
     return Takeover(
-        vehicle=scenario.vehicle.params(), model=scenario.model.name, law=scenario.control.law(),
+        vehicle=scenario.vehicle.params(), model=scenario.model.name,
+        control=scenario.control.spec(),
         start=model_start(scenario),
         substep=scenario.substep, log_interval=scenario.log_interval,
         duration=scenario.duration, reference=ReferencePath.straight(),

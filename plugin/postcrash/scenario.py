@@ -23,7 +23,7 @@ from pydantic import (
 )
 
 from postcrash import control, vehicle
-from postcrash.control import RecoveryLaw
+from postcrash.control import ControlSpec, RecoveryLaw
 from postcrash.errors import InputError
 from postcrash.metrics import Thresholds
 from postcrash.vehicle import VehicleParams
@@ -107,11 +107,15 @@ class SumoSection(_Section):
         return resolved[0] if isinstance(value, str) else resolved
 
 
+TUNE_START = "paper-case2-generalized"  # tuned's starting point without a preset
 _LAW_FIELDS = ("k_dir", "a1_deg", "k1", "tau0", "tau1", "tau2", "tau3", "a_c", "tau_c1", "tau_c2")
 
 
 class ControlSection(_Section):
-    kind: Literal["heuristic", "none"] = "heuristic"
+    """The recovery controller (DESIGN §3.8); the law's fields are the paper's (heuristic, and
+    tuned's starting point)."""
+
+    kind: Literal["heuristic", "none", "brake", "feedback", "tuned"] = "heuristic"
     preset: str | None = None
     k_dir: float | None = None
     a1_deg: float | None = None
@@ -124,13 +128,25 @@ class ControlSection(_Section):
     tau_c1: NonNegative | None = None
     tau_c2: NonNegative | None = None
     f_i: float | None = None
+    feedforward: bool = True  # heuristic: plus the steady-state steering for the curvature
+    rate_hz: Positive = 100.0  # Hz, closed-loop update rate (a whole number of substeps)
+    max_steer_rad: Positive = 0.5  # feedback
+    max_steer_rate_rad_s: Positive = 0.6  # feedback
+    brake_decel_mps2: Positive = 6.0  # brake
+    brake_until_mps: NonNegative = 10.0 / 3.6  # brake: released at 10 km/h
+    design_model: Literal["generalized", "reference_3dof"] | None = None  # feedback's gains
+    tune_budget: Annotated[int, Field(gt=0)] = 1600  # tuned: model runs the search may take
+    tune_seed: Annotated[int, Field(ge=0)] = 0  # tuned
+    tune_substep: Positive = 0.01  # s, tuned: the search's RK4 step
 
     @model_validator(mode="after")
     def _complete_and_ordered(self) -> ControlSection:
         if self.preset is not None and self.preset not in control.PRESETS:
             raise ValueError(f"preset|{self.preset!r}|one of {_names(control.PRESETS)}")
-        if self.kind == "none":
+        if self.kind in ("none", "brake", "feedback"):
             return self
+        if self.kind == "tuned" and self.preset is None:
+            return self  # the search starts from TUNE_START
         if self.preset is None:
             missing = [k for k in _LAW_FIELDS if getattr(self, k) is None]
             if missing:
@@ -144,12 +160,25 @@ class ControlSection(_Section):
         return self
 
     def law(self) -> RecoveryLaw:
-        base = control.PRESETS[self.preset] if self.preset is not None else RecoveryLaw()
+        """The paper's law of a "heuristic" or "none" section; tuned's starting point."""
+        if self.preset is not None:
+            base = control.PRESETS[self.preset]
+        else:
+            base = control.PRESETS[TUNE_START] if self.kind == "tuned" else RecoveryLaw()
         overrides = {k: getattr(self, k) for k in (*_LAW_FIELDS, "f_i")
                      if getattr(self, k) is not None}
-        if self.kind != base.kind:
-            overrides["kind"] = self.kind
+        kind = self.kind if self.kind in ("heuristic", "none") else "heuristic"
+        if kind != base.kind:
+            overrides["kind"] = kind
         return base.with_overrides(**overrides) if overrides else base
+
+    def spec(self) -> ControlSpec:
+        return ControlSpec(
+            kind=self.kind, law=self.law(), feedforward=self.feedforward, rate_hz=self.rate_hz,
+            max_steer_rad=self.max_steer_rad, max_steer_rate_rad_s=self.max_steer_rate_rad_s,
+            brake_decel_mps2=self.brake_decel_mps2, brake_until_mps=self.brake_until_mps,
+            design_model=self.design_model, tune_budget=self.tune_budget,
+            tune_seed=self.tune_seed, tune_substep=self.tune_substep)
 
 
 class MetricsSection(_Section):
@@ -207,6 +236,13 @@ class Scenario(_Section):
         if not _whole(self.duration, self.log_interval):
             raise ValueError(f"duration|{self.duration}|a whole number of log intervals "
                              f"({self.log_interval} s)")
+        if not _whole(1.0 / self.control.rate_hz, self.substep):
+            raise ValueError(f"control.rate_hz|{self.control.rate_hz}|an update period "
+                             f"(1 / rate_hz) of a whole number of substeps ({self.substep} s)")
+        if self.control.kind == "tuned" and not _whole(self.duration,
+                                                       self.control.tune_substep):
+            raise ValueError(f"control.tune_substep|{self.control.tune_substep}|a step that "
+                             f"divides duration ({self.duration} s)")
         if self.backend == "sumo":
             self._check_sumo()
         if self.backend == "highway":

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from postcrash import control, integrate
-from postcrash.control import RecoveryLaw
+from postcrash import integrate
+from postcrash.control import ControlSpec, RecoveryLaw, pack
+from postcrash.control import layout as L
 from postcrash.metrics import Thresholds, as_record, recovery_metrics
 from postcrash.models import MODEL_IDS
 from postcrash.path import ReferencePath
@@ -48,13 +49,28 @@ def steps_in(interval: float, substep: float, what: str) -> int:
 
 
 class Takeover:
-    def __init__(self, *, vehicle: VehicleParams, model: str, law: RecoveryLaw,
-                 start: EgoState, substep: float, log_interval: float, duration: float,
-                 reference: ReferencePath, thresholds: Thresholds = DEFAULT_THRESHOLDS,
-                 min_speed: float = 1.0) -> None:
+    def __init__(self, *, vehicle: VehicleParams, model: str,
+                 control: ControlSpec | None = None, start: EgoState, substep: float,
+                 log_interval: float, duration: float, reference: ReferencePath,
+                 thresholds: Thresholds = DEFAULT_THRESHOLDS, min_speed: float = 1.0,
+                 law: RecoveryLaw | None = None) -> None:
+        """``control`` is the controller; ``law`` (the paper's law alone) is short for
+        ``ControlSpec(kind=law.kind, law=law)``. "tuned" is tuned here, for ``start``."""
+        if control is None:
+            control = ControlSpec(kind=law.kind, law=law)
+        self.tuning = None
+        if control.kind == "tuned":
+            from postcrash.control.tune import tune
+
+            self.tuning = tune(control, vehicle=vehicle, model=model, start=start,
+                               duration=duration, thresholds=thresholds, min_speed=min_speed)
+            control = self.tuning.spec
+        self.control = control
         self._model = MODEL_IDS[model]
         self._params = vehicle.as_array()
-        self._control = law.as_array(vehicle.k_d, start.vx)
+        self._control, self._cstate = pack(control, vehicle=vehicle, model=model, vx0=start.vx,
+                                           substep=substep, path=reference)
+        self._path = reference.table()
         self.start = start
         self._state = start.as_array()
         self._h = substep
@@ -66,7 +82,8 @@ class Takeover:
         self._k = 0
         self._first_kinematic = -1
         self._log = integrate.new_log(round(duration / log_interval) + 1)
-        integrate.log_state(self._state, 0, self._h, self._control, self._log, 0)
+        integrate.log_state(self._state, 0, self._h, self._params, self._control, self._cstate,
+                            self._path, self._log, 0)
         self._rows = 1
 
     @property
@@ -86,12 +103,12 @@ class Takeover:
     def set_input(self, steer_rad: float, extra_force_n: float) -> None:
         """The inputs for the next host steps of an "external" law: steering, and tractive
         force on top of F_i."""
-        self._control[control.STEER_IN] = steer_rad
-        self._control[control.FORCE_IN] = extra_force_n
+        self._cstate[L.STEER_IN] = steer_rad
+        self._cstate[L.FORCE_IN] = extra_force_n
 
     @property
     def initial_force_n(self) -> float:
-        return float(self._control[control.F_I])
+        return float(self._control[L.F_I])
 
     def advance(self, host_dt: float) -> EgoState:
         """Integrate one host step and return the state at its end."""
@@ -99,7 +116,7 @@ class Takeover:
         self._grow_log(self._rows + n // self._steps_per_log + 1)
         self._rows, first_kinematic = integrate.run_steps(
             self._state, self._k, n, self._h, self._model, self._params, self._control,
-            self._min_speed, self._steps_per_log, self._log, self._rows)
+            self._cstate, self._path, self._min_speed, self._steps_per_log, self._log, self._rows)
         if self._first_kinematic < 0 and first_kinematic >= 0:
             self._first_kinematic = first_kinematic
         self._k += n

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from postcrash import integrate
-from postcrash.control import N_CONTROL
+from postcrash.control import N_CONTROL, N_CSTATE, pack
 from postcrash.errors import InputError
 from postcrash.metrics import Thresholds, recovery_metrics
 from postcrash.models import MODEL_IDS
 from postcrash.path import ReferencePath
-from postcrash.runner import model_start, run_scenario, write_run
+from postcrash.runner import model_start, resolve_control, run_scenario, write_run
 from postcrash.scenario import Scenario, validate
 from postcrash.takeover import STATUS_LOW_SPEED, STATUS_OK, steps_in
 from postcrash.vehicle import N_PARAMS
@@ -131,17 +131,23 @@ def _layout(group, h: float, duration: float, log_interval: float, thresholds) -
     states = np.empty((n, 6))
     params = np.empty((n, N_PARAMS))
     controls = np.empty((n, N_CONTROL))
+    cstates = np.empty((n, N_CSTATE))
     models = np.empty(n, dtype=np.int64)
     min_speed = np.empty(n)
+    path = ReferencePath.straight()
     for i, (_, scenario) in enumerate(group):
-        states[i] = model_start(scenario).as_array()  # as a single run of the scenario starts
+        start = model_start(scenario)  # as a single run of the scenario starts
+        states[i] = start.as_array()
         vehicle = scenario.vehicle.params()
         params[i] = vehicle.as_array()
-        controls[i] = scenario.control.law().as_array(vehicle.k_d, float(states[i, 0]))
+        spec = resolve_control(scenario, start)
+        controls[i], cstates[i] = pack(spec, vehicle=vehicle, model=scenario.model.name,
+                                       vx0=start.vx, substep=h, path=path)
         models[i] = MODEL_IDS[scenario.model.name]
         min_speed[i] = scenario.model.min_speed
     return Group(h, thresholds, [item for item, _ in group],
-                 (states, steps, h, models, params, controls, min_speed, per_log))
+                 (states, steps, h, models, params, controls, cstates, path.table(), min_speed,
+                  per_log))
 
 
 def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
@@ -151,11 +157,11 @@ def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
 
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     for g in chunk.groups:
-        states, steps, h, models, params, controls, min_speed, per_log = g.arrays
+        states, steps, h, models, params, controls, cstates, path, min_speed, per_log = g.arrays
         g.out = np.empty((len(states), steps // per_log + 1, integrate.N_LOG))
         g.first_kinematic = np.empty(len(states), dtype=np.int64)
-        integrate.integrate_batch(states, steps, h, models, params, controls, min_speed,
-                                  per_log, g.out, g.first_kinematic)
+        integrate.integrate_batch(states, steps, h, models, params, controls, cstates, path,
+                                  min_speed, per_log, g.out, g.first_kinematic)
     return chunk
 
 

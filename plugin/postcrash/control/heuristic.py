@@ -1,4 +1,5 @@
-"""The paper's heuristic recovery law (eqs. 10-20) and its Table 2 presets."""
+"""The paper's heuristic recovery law (eqs. 10-20), its Table 2 presets, and the curvature
+feedforward that lets it follow a road that bends."""
 
 from __future__ import annotations
 
@@ -8,15 +9,11 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from numba import njit
 
-NONE = 0
-HEURISTIC = 1
-EXTERNAL = 2  # inputs set by the caller each host step (a learning agent), held over the step
-KIND_IDS = {"none": NONE, "heuristic": HEURISTIC, "external": EXTERNAL}
+from postcrash.control import layout as L
+from postcrash.vehicle import C_AF, C_AR, LF, LR, M
 
-# Positions in the float64 control vector the compiled kernels read (see ``RecoveryLaw.as_array``).
-KIND, K_DIR, A1_DEG, K1, TAU0, TAU1, TAU2, TAU3, A_C, TAU_C1, TAU_C2, F_I, STEER_IN, FORCE_IN = \
-    range(14)
-N_CONTROL = 14
+# The law's block in the control record.
+K_DIR, A1_DEG, K1, TAU0, TAU1, TAU2, TAU3, A_C, TAU_C1, TAU_C2 = range(L.BLOCK, L.BLOCK + 10)
 
 
 @dataclass(frozen=True)
@@ -25,7 +22,8 @@ class RecoveryLaw:
 
     ``a1_deg`` is in degrees: Table 2's A1 = 0.175 has no unit and restores nothing read as
     radians (DESIGN §3.2). ``f_i`` is the paper's "initial force"; None means K_d·vx0²/2,
-    which holds vx0 at zero steer in the generalized model.
+    which holds vx0 at zero steer in the generalized model. ``kind`` is "heuristic", or "none"
+    / "external" for the holding force alone (plus an agent's inputs).
     """
 
     kind: str = "heuristic"
@@ -45,12 +43,15 @@ class RecoveryLaw:
         return self.f_i if self.f_i is not None else 0.5 * k_d * vx0 * vx0
 
     def as_array(self, k_d: float, vx0: float) -> np.ndarray:
-        c = np.zeros(N_CONTROL)
-        c[KIND] = KIND_IDS[self.kind]
+        """The control record (no feedforward, no updates: the paper's open-loop law)."""
+        c = np.zeros(L.N_CONTROL)
+        c[L.KIND] = L.KIND_IDS[self.kind]
+        c[L.UPDATE_STEPS] = 2.0**62  # an open-loop law is never updated
+        c[L.F_I] = self.initial_force(k_d, vx0)
+        c[L.VX_REF] = vx0
         c[K_DIR], c[A1_DEG], c[K1] = self.k_dir, self.a1_deg, self.k1
         c[TAU0], c[TAU1], c[TAU2], c[TAU3] = self.tau0, self.tau1, self.tau2, self.tau3
         c[A_C], c[TAU_C1], c[TAU_C2] = self.a_c, self.tau_c1, self.tau_c2
-        c[F_I] = self.initial_force(k_d, vx0)
         return c
 
     def with_overrides(self, **overrides) -> RecoveryLaw:
@@ -83,17 +84,24 @@ def pulse(t, amplitude, t0, t1):
 
 @njit(cache=True, inline="always")
 def law(t, c):
-    """(steering in rad, tractive force in N) at t s after the collision.
+    """(steering in rad, tractive force in N) of the law at t s after the collision.
 
-    "none": no steering, F_i. "external": the caller's steering and F_i plus its force.
-    "heuristic": eq. 17 with A2 = K1·A1 (Table 2 lists K1, the equations use A2) and δ2 on
-    eq. 14's window [τ2, τ3) (eq. 15's reversed steps are a typo); eqs. 18-20 for the force.
+    Eq. 17 with A2 = K1·A1 (Table 2 lists K1, the equations use A2) and δ2 on eq. 14's window
+    [τ2, τ3) (eq. 15's reversed steps are a typo); eqs. 18-20 for the force. "none" and
+    "external" records have their holding force F_i here and no steering.
     """
-    if c[KIND] == NONE:
-        return 0.0, c[F_I]
-    if c[KIND] == EXTERNAL:
-        return c[STEER_IN], c[F_I] + c[FORCE_IN]
+    if c[L.KIND] != L.HEURISTIC:
+        return 0.0, c[L.F_I]
     a1 = c[A1_DEG]
     steer_deg = c[K_DIR] * (pulse(t, a1, c[TAU0], c[TAU1]) + pulse(t, c[K1] * a1, c[TAU2], c[TAU3]))
-    force = c[F_I] + pulse(t, c[A_C], c[TAU_C1], c[TAU_C2])
+    force = c[L.F_I] + pulse(t, c[A_C], c[TAU_C1], c[TAU_C2])
     return math.radians(steer_deg), force
+
+
+@njit(cache=True, inline="always")
+def steady_state_steer(kappa, vx, p):
+    """The steering that holds a curvature κ at speed vx on the linear single-track model:
+    δ = κ·(L + K_us·vx²), K_us = m/L·(lr/Cf − lf/Cr) with the axles' stiffness C = 2Cα."""
+    wheelbase = p[LF] + p[LR]
+    k_us = p[M] / wheelbase * (p[LR] / (2.0 * p[C_AF]) - p[LF] / (2.0 * p[C_AR]))
+    return kappa * (wheelbase + k_us * vx * vx)

@@ -1,0 +1,88 @@
+"""Recovery controllers (DESIGN §3.4, §3.8): what a scenario's [control] asks for, and the
+compiled records the kernels run it from.
+
+Each kind is a module with its own block of the control record and its own compiled update:
+``heuristic`` (the paper's law, with the curvature feedforward), ``feedback`` (LQR on the
+linearised error dynamics), ``brake`` (the multi-collision brake); ``tune`` finds the paper's
+law's parameters for an impact. ``kernel`` dispatches to them inside the RK4 kernel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from postcrash.control import brake, feedback
+from postcrash.control import layout as L
+from postcrash.control.heuristic import PRESETS, RecoveryLaw, law, pulse
+from postcrash.control.layout import (
+    BRAKE,
+    EXTERNAL,
+    F_I,
+    FEEDBACK,
+    HEURISTIC,
+    KIND,
+    KIND_IDS,
+    N_CONTROL,
+    N_CSTATE,
+    NONE,
+)
+from postcrash.models import MODEL_IDS
+from postcrash.path import ReferencePath
+from postcrash.vehicle import VehicleParams
+
+__all__ = ["BRAKE", "EXTERNAL", "F_I", "FEEDBACK", "HEURISTIC", "KIND", "KIND_IDS", "N_CONTROL",
+           "N_CSTATE", "NONE", "PRESETS", "ControlSpec", "RecoveryLaw", "law", "pack", "pulse"]
+
+PREVIEW_S = 0.2  # curvature is read this far ahead of the car: the steering's lag
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """A controller as a scenario's [control] section gives it (validated there)."""
+
+    kind: str = "heuristic"  # none | heuristic | brake | feedback | tuned | external
+    law: RecoveryLaw = field(default_factory=RecoveryLaw)  # heuristic; tuned's start
+    feedforward: bool = True  # heuristic: plus the steady-state steering for the curvature
+    rate_hz: float = 100.0  # closed-loop kinds' update rate; inputs held in between
+    max_steer_rad: float = 0.5  # feedback
+    max_steer_rate_rad_s: float = 0.6  # feedback
+    brake_decel_mps2: float = brake.DECEL_MPS2
+    brake_until_mps: float = brake.UNTIL_MPS
+    design_model: str | None = None  # feedback: the model its gains come from (the run's)
+    tune_budget: int = 1600  # tuned: runs of the model the search may take
+    tune_seed: int = 0  # tuned: the search's seed
+    tune_substep: float = 0.01  # s, tuned: the search's RK4 step
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def update_steps(rate_hz: float, substep: float) -> int:
+    return max(1, round(1.0 / (rate_hz * substep)))
+
+
+def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
+         substep: float, path: ReferencePath) -> tuple[np.ndarray, np.ndarray]:
+    """(control record, initial control state) of a run that starts at speed vx0 on ``path``.
+    "tuned" must have been resolved into its law ("heuristic") before."""
+    kind = "heuristic" if spec.kind == "tuned" else spec.kind
+    c = spec.law.with_overrides(kind=kind if kind in ("none", "heuristic", "external")
+                                else "none").as_array(vehicle.k_d, vx0)
+    c[L.KIND] = KIND_IDS[kind]
+    c[L.MAX_STEER], c[L.MAX_STEER_RATE] = spec.max_steer_rad, spec.max_steer_rate_rad_s
+    c[L.PREVIEW_S] = PREVIEW_S
+    curved = bool(np.any(path.curvature != 0.0))
+    if kind in ("feedback", "brake") or (kind == "heuristic" and spec.feedforward and curved):
+        c[L.UPDATE_STEPS] = update_steps(spec.rate_hz, substep)
+    if kind == "heuristic":
+        # On a straight path the feedforward is zero: the paper's law, bit for bit.
+        c[L.FEEDFORWARD] = 1.0 if spec.feedforward and curved else 0.0
+    elif kind == "feedback":
+        design = MODEL_IDS[spec.design_model or model]
+        feedback.block(c, design, vehicle.as_tuple(), c[L.UPDATE_STEPS] * substep)
+    elif kind == "brake":
+        brake.block(c, spec.brake_decel_mps2, spec.brake_until_mps)
+    cs = np.zeros(N_CSTATE)
+    return c, cs

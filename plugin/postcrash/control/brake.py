@@ -1,0 +1,26 @@
+"""The multi-collision brake of production cars: after a first impact (the airbag's trigger)
+it brakes at about 6 m/s² down to 10 km/h and does not steer. The industry's baseline."""
+
+from __future__ import annotations
+
+from numba import njit
+
+from postcrash.control import layout as L
+from postcrash.vehicle import K_D, M
+
+DECEL, UNTIL = L.BLOCK, L.BLOCK + 1  # m/s², m/s
+
+DECEL_MPS2 = 6.0
+UNTIL_MPS = 10.0 / 3.6
+
+
+def block(c, decel_mps2: float, until_mps: float) -> None:
+    c[DECEL], c[UNTIL] = decel_mps2, until_mps
+
+
+@njit(cache=True, inline="always")
+def update(c, cs, vx, p):
+    """The force on each axle: the deceleration with the drag made up for (two driven axles),
+    then, at the end speed, the force that holds it."""
+    hold = 0.5 * p[K_D] * vx * vx
+    cs[L.F_U] = hold - 0.5 * p[M] * c[DECEL] if vx > c[UNTIL] else hold
