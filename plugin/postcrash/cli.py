@@ -115,12 +115,15 @@ def _dispatch(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.command == "batch":
         from postcrash.batch import run_batch
+        from postcrash.batch.report import group_lines
 
         s = run_batch(args.experiment, args.output, args.workers, args.dask, args.resume)
         fraction = s["recovered_fraction"]
         print(f"{s['runs']} runs ({s['errors']} errors), recovered "
               + (f"{fraction:.1%}" if fraction is not None else "-")
               + f", worst {s['worst_run_id']} -> {args.output}")
+        for line in group_lines(s):
+            print(f"  {line}")
         return EXIT_OK
     if args.command == "paper":
         from postcrash.paper import reproduce

@@ -51,7 +51,8 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
             fn = execute.work(model, str(path), base, keep, None)
             execute.run_in_pool(tasks, fn, on_rows, workers)
     table = store.merge()
-    result = summary(table)
+    grid = {k: d.grid for k, d in experiment.spec.vary.items() if d.grid is not None}
+    result = summary(table, grid)
     write_json(target / "summary.json", result)
-    figures(table, experiment.keys, target, experiment.base.name)
+    figures(table, experiment.keys, target, experiment.base.name, grid)
     return result

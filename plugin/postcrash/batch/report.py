@@ -1,8 +1,16 @@
 """An experiment's summary and figures, from its results table (by columns: tens of thousands
-of rows)."""
+of rows).
+
+An experiment with grid keys compares its grid points (one a recovery controller, a vehicle,
+...): the summary then has a group a grid point, and the figures put the grid points side by
+side on the same axes and colour scale.
+"""
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +20,31 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pyarrow as pa  # noqa: E402
 import pyarrow.compute as pc  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+
+Grid = Mapping[str, Sequence]  # each grid key's values, in the experiment file's order
+_CMAP = "viridis"
+_NOT_RECOVERED = "lightgray"
+
+
+def grid_points(grid: Grid) -> list[dict]:
+    """The grid points in the order the plan runs them (the cartesian product, file order)."""
+    return [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
+
+
+def point_label(point: Mapping) -> str:
+    return ", ".join(f"{key}={value}" for key, value in point.items())
+
+
+def percent(count: int, total: int) -> str:
+    """``count / total`` in per cent, one decimal, never rounded to 0 or 100 it is not."""
+    text = f"{100.0 * count / total:.1f}"
+    if text == "100.0" and count < total:
+        return ">99.9"
+    if text == "0.0" and count > 0:
+        return "<0.1"
+    return text
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float | None]:
@@ -29,13 +62,21 @@ def _floats(table: pa.Table, name: str) -> np.ndarray:
     return table[name].to_numpy(zero_copy_only=False).astype(float)
 
 
-def summary(table: pa.Table) -> dict:
+def _at(table: pa.Table, point: Mapping) -> pa.ChunkedArray | pa.Array:
+    """Which rows are at the grid point."""
+    mask = pa.array(np.ones(table.num_rows, dtype=bool))
+    for key, value in point.items():
+        mask = pc.and_(mask, pc.equal(table[key], value))
+    return mask
+
+
+def _statistics(table: pa.Table) -> dict:
     finished = _finished(table)
     recovered = finished.filter(finished["recovered"])
     peak = _floats(finished, "peak_lateral_deviation_m")
     worst = int(np.argmax(peak)) if len(peak) else None
     statuses = pc.value_counts(table["status"]).to_pylist()
-    return {
+    result = {
         "runs": table.num_rows,
         "finished": finished.num_rows,
         "errors": table.num_rows - finished.num_rows,
@@ -49,6 +90,38 @@ def summary(table: pa.Table) -> dict:
         "statuses": {s["values"]: s["counts"] for s in sorted(statuses,
                                                               key=lambda s: s["values"])},
     }
+    # The actuator effort the controller asked for; null in a run that logs none.
+    for name in ("max_steer_rad", "max_steer_rate_rad_s"):
+        if name in table.column_names:
+            values = _floats(finished, name)
+            values = values[np.isfinite(values)]
+            result[name] = float(values.max()) if len(values) else None
+    return result
+
+
+def summary(table: pa.Table, grid: Grid | None = None) -> dict:
+    """The statistics of all runs; with grid keys also ``groups``: the same statistics at each
+    grid point, its keys' values under ``point``."""
+    result = _statistics(table)
+    if grid:
+        result["groups"] = [{"point": point, **_statistics(table.filter(_at(table, point)))}
+                            for point in grid_points(grid)]
+    return result
+
+
+def group_lines(result: dict) -> list[str]:
+    """One line a grid point of a summary, for a terminal."""
+    lines = []
+    for group in result.get("groups", []):
+        done, p50 = group["finished"], group["time_to_recovery_s"]["p50"]
+        text = f"{point_label(group['point'])}: recovered " + (
+            f"{percent(group['recovered'], done)} % ({group['recovered']} of {done})" if done
+            else "-")
+        text += ", median time to recovery " + (f"{p50:.1f} s" if p50 is not None else "-")
+        if group["errors"]:
+            text += f", {group['errors']} error" + ("s" if group["errors"] > 1 else "")
+        lines.append(text)
+    return lines
 
 
 def _axis(column: pa.ChunkedArray) -> tuple[np.ndarray, list[str] | None]:
@@ -60,47 +133,173 @@ def _axis(column: pa.ChunkedArray) -> tuple[np.ndarray, list[str] | None]:
     return np.asarray([labels.index(v) for v in values], dtype=float), labels
 
 
-def figures(table: pa.Table, keys: list[str], folder: Path, title: str) -> list[Path]:
+def _map_axes(finished: pa.Table, keys: list[str], peak: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, list[str] | None, list[str] | None, str, str]:
+    """The recovery map's x and y: the first two keys, or the first and the peak deviation."""
+    x, x_labels = _axis(finished[keys[0]])
+    y, y_labels = _axis(finished[keys[1]]) if len(keys) > 1 else (peak, None)
+    rng = np.random.default_rng(0)  # spread categories so their points do not hide each other
+    if x_labels:
+        x = x + rng.uniform(-0.25, 0.25, len(x))
+    if y_labels:
+        y = y + rng.uniform(-0.25, 0.25, len(y))
+    y_name = keys[1] if len(keys) > 1 else "peak lateral deviation [m]"
+    return x, y, x_labels, y_labels, keys[0], y_name
+
+
+def _categories(ax: plt.Axes, x_labels: list[str] | None, y_labels: list[str] | None) -> None:
+    if x_labels:
+        ax.set_xticks(range(len(x_labels)), x_labels, rotation=15)
+    if y_labels:
+        ax.set_yticks(range(len(y_labels)), y_labels)
+
+
+def _recovery_map(finished: pa.Table, keys: list[str], ok: np.ndarray, ttr: np.ndarray,
+                  peak: np.ndarray, path: Path, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 6))
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.1, top=0.93)
+    x, y, x_labels, y_labels, x_name, y_name = _map_axes(finished, keys, peak)
+    ax.scatter(x[~ok], y[~ok], s=6, c=_NOT_RECOVERED, marker="s", linewidths=0,
+               label="not recovered")
+    if ok.any():
+        sc = ax.scatter(x[ok], y[ok], s=12, c=ttr[ok], cmap=_CMAP, label="recovered")
+        fig.colorbar(sc, ax=ax, label="time to recovery [s]", pad=0.01)
+    ax.set(xlabel=x_name, ylabel=y_name,
+           title=f"{title}: recovery map ({ok.sum()} of {len(ok)} recovered)")
+    _categories(ax, x_labels, y_labels)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _panel_shape(count: int) -> tuple[int, int]:
+    """Rows and columns for ``count`` panels: a row up to 3, then near square (12 in 4 x 3)."""
+    columns = count if count <= 3 else math.ceil(math.sqrt(count))
+    return math.ceil(count / columns), columns
+
+
+def _recovery_panels(finished: pa.Table, sampled: list[str], at: list[tuple[dict, np.ndarray]],
+                     ok: np.ndarray, ttr: np.ndarray, peak: np.ndarray, path: Path,
+                     title: str) -> Path:
+    """One recovery map a grid point, on the same axes and colour scale."""
+    x, y, x_labels, y_labels, x_name, y_name = _map_axes(finished, sampled, peak)
+    rows, columns = _panel_shape(len(at))
+    lines = len(at[0][0])  # a title line a grid key, then the count
+    fig, axes = plt.subplots(rows, columns,
+                             figsize=(1.0 + 3.4 * columns, 0.9 + (2.8 + 0.18 * lines) * rows),
+                             sharex=True, sharey=True, squeeze=False, layout="constrained")
+    norm = Normalize(*(np.percentile(ttr[ok], [0, 100]) if ok.any() else (0.0, 1.0)))
+    for ax, (point, here) in zip(axes.flat, at, strict=False):
+        good, bad = here & ok, here & ~ok
+        ax.scatter(x[bad], y[bad], s=5, c=_NOT_RECOVERED, marker="s", linewidths=0)
+        ax.scatter(x[good], y[good], s=7, c=ttr[good], cmap=_CMAP, norm=norm, linewidths=0)
+        n = int(here.sum())
+        share = f" ({percent(int(good.sum()), n)} %)" if n else ""
+        ax.set_title("\n".join(f"{k}={v}" for k, v in point.items())
+                     + f"\n{good.sum()} of {n} recovered{share}", fontsize=9)
+        ax.tick_params(labelsize=8)
+    for ax in axes.flat[len(at):]:
+        ax.set_visible(False)
+    for ax in axes.flat[:len(at)]:
+        row, column = divmod(list(axes.flat).index(ax), columns)
+        # The lowest panel of each column carries the x axis (the last row may be short).
+        if (row + 1) * columns + column >= len(at):
+            ax.xaxis.set_tick_params(labelbottom=True)
+            ax.set_xlabel(x_name, fontsize=9)
+        if column == 0:
+            ax.set_ylabel(y_name, fontsize=9)
+    _categories(axes.flat[0], x_labels, y_labels)
+    if ok.any():
+        fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=_CMAP), ax=axes,
+                     label="time to recovery [s]", shrink=min(1.0, 0.5 + 0.25 * rows))
+    legend = [Line2D([], [], ls="", marker="s", ms=5, color=_NOT_RECOVERED, label="not recovered"),
+              Line2D([], [], ls="", marker="o", ms=5, color=plt.get_cmap(_CMAP)(0.6),
+                     label="recovered (colour: time to recovery)")]
+    fig.legend(handles=legend, loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    fig.suptitle(f"{title}: recovery map by {', '.join(at[0][0])}")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _fraction_bars(at: list[tuple[dict, np.ndarray]], ok: np.ndarray, ttr: np.ndarray,
+                   path: Path, title: str) -> Path:
+    """The recovered fraction a grid point, its median time to recovery written on the bar."""
+    keys = list(at[0][0])
+    names = [str(p[keys[0]]) if len(keys) == 1 else point_label(p) for p, _ in at]
+    # Wide enough for the labels and a data area of about 6.5 in for the bars and their notes.
+    width = 7.3 + 0.075 * max(len(name) for name in names)
+    fig, ax = plt.subplots(figsize=(width, 1.2 + 0.4 * len(at)), layout="constrained")
+    for i, (_, here) in enumerate(at):
+        n, good = int(here.sum()), here & ok
+        k = int(good.sum())
+        share = 100.0 * k / n if n else 0.0
+        ax.barh(i, share, color="C0", height=0.7)
+        note = (f"{percent(k, n)} % ({k} of {n})" if n else "no finished run") + (
+            f", median {np.median(ttr[good]):.1f} s" if k else "")
+        inside = share > 50.0  # long bars carry their note, short ones have it after them
+        ax.annotate(note, (share, i), xytext=(-6 if inside else 6, 0), textcoords="offset points",
+                    ha="right" if inside else "left", va="center", fontsize=8,
+                    color="white" if inside else "black")
+    ax.set_yticks(range(len(at)), names, fontsize=9)
+    ax.set_ylim(len(at) - 0.5, -0.5)  # the file's first grid point on top
+    ax.set_xlim(0.0, 100.0)
+    ax.grid(axis="x", color="0.9")
+    ax.set_axisbelow(True)
+    ax.set(xlabel="recovered runs [%]", ylabel=keys[0] if len(keys) == 1 else None,
+           title=f"{title}: recovered runs by {', '.join(keys)}")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _histograms(ok: np.ndarray, ttr: np.ndarray, peak: np.ndarray,
+                at: list[tuple[dict, np.ndarray]], path: Path, title: str) -> Path:
+    """Time to recovery and peak deviation; a grid point a line when there are a few."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.12, top=0.86, wspace=0.2)
+    if 1 < len(at) <= 10:
+        ttr_bins = np.histogram_bin_edges(ttr[ok], bins=30) if ok.any() else 30
+        peak_bins = np.histogram_bin_edges(peak, bins=30)
+        for i, (point, here) in enumerate(at):
+            a.hist(ttr[here & ok], bins=ttr_bins, histtype="step", lw=1.4, color=f"C{i}",
+                   label=point_label(point))
+            b.hist(peak[here], bins=peak_bins, histtype="step", lw=1.4, color=f"C{i}")
+        a.legend(fontsize=8)
+    else:
+        a.hist(ttr[ok], bins=30, color="C0")
+        b.hist(peak, bins=30, color="C1")
+    a.set(xlabel="time to recovery [s]", ylabel="runs", title=f"recovered runs ({ok.sum()})")
+    b.set(xlabel="peak lateral deviation [m]", ylabel="runs", title=f"all runs ({len(peak)})")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def figures(table: pa.Table, keys: list[str], folder: Path, title: str,
+            grid: Grid | None = None) -> list[Path]:
+    """The recovery map and histograms; with grid keys, the map a panel a grid point (axes: the
+    first two sampled keys) and ``recovered_fraction.png``, a bar a grid point."""
     finished = _finished(table)
-    written = []
     if not finished.num_rows:
-        return written
+        return []
     ok = finished["recovered"].to_numpy(zero_copy_only=False).astype(bool)
     ttr = _floats(finished, "time_to_recovery_s")
     peak = _floats(finished, "peak_lateral_deviation_m")
-    if keys:
-        fig, ax = plt.subplots(figsize=(8, 6))
-        fig.subplots_adjust(left=0.12, right=0.98, bottom=0.1, top=0.93)
-        x, x_labels = _axis(finished[keys[0]])
-        y, y_labels = _axis(finished[keys[1]]) if len(keys) > 1 else (peak, None)
-        rng = np.random.default_rng(0)  # spread categories so their points do not hide each other
-        if x_labels:
-            x = x + rng.uniform(-0.25, 0.25, len(x))
-        if y_labels:
-            y = y + rng.uniform(-0.25, 0.25, len(y))
-        ax.scatter(x[~ok], y[~ok], s=6, c="lightgray", marker="s", linewidths=0,
-                   label="not recovered")
-        if ok.any():
-            sc = ax.scatter(x[ok], y[ok], s=12, c=ttr[ok], cmap="viridis", label="recovered")
-            fig.colorbar(sc, ax=ax, label="time to recovery [s]", pad=0.01)
-        ax.set(xlabel=keys[0], ylabel=keys[1] if len(keys) > 1 else "peak lateral deviation [m]",
-               title=f"{title}: recovery map ({ok.sum()} of {len(ok)} recovered)")
-        if x_labels:
-            ax.set_xticks(range(len(x_labels)), x_labels, rotation=15)
-        if y_labels:
-            ax.set_yticks(range(len(y_labels)), y_labels)
-        ax.legend(fontsize=8, loc="upper right")
-        written.append(folder / "recovery_map.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
-    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.12, top=0.86, wspace=0.2)
-    a.hist(ttr[ok], bins=30, color="C0")
-    a.set(xlabel="time to recovery [s]", ylabel="runs", title=f"recovered runs ({ok.sum()})")
-    b.hist(peak, bins=30, color="C1")
-    b.set(xlabel="peak lateral deviation [m]", ylabel="runs", title=f"all runs ({len(peak)})")
-    fig.suptitle(title)
-    written.append(folder / "histograms.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    at = [(p, _at(finished, p).to_numpy(zero_copy_only=False).astype(bool))
+          for p in grid_points(grid)] if grid else []
+    sampled = [k for k in keys if k not in (grid or {})]
+    written = []
+    if at and sampled:
+        written.append(_recovery_panels(finished, sampled, at, ok, ttr, peak,
+                                        folder / "recovery_map.png", title))
+    elif keys:
+        # Without sampled keys the grid itself is the map.
+        written.append(_recovery_map(finished, keys, ok, ttr, peak, folder / "recovery_map.png",
+                                     title))
+    if at:
+        written.append(_fraction_bars(at, ok, ttr, folder / "recovered_fraction.png", title))
+    written.append(_histograms(ok, ttr, peak, at, folder / "histograms.png", title))
     return written
