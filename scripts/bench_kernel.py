@@ -36,6 +36,7 @@ import scipy
 from scipy.integrate import solve_ivp
 
 from postcrash import control, integrate, models, vehicle
+from postcrash.path import ReferencePath
 from postcrash.takeover import steps_in
 
 # The paper's Case 1 on the generalized model (DESIGN §3, Table 2).
@@ -46,6 +47,7 @@ VX0, VY0, WZ0 = 30.0, 20.0, 0.0
 SUBSTEP = 1e-3  # s
 STEPS_PER_LOG = 10
 MIN_SPEED = 1.0  # m/s, the default of DESIGN §3.5
+STRAIGHT = ReferencePath.straight().table()  # the paper's path Y = 0
 SHORT_S, LONG_S = 20.0, 200.0
 STATE_X, STATE_Y = 3, 4  # in the state vector (vx, vy, wz, x, y, psi)
 
@@ -108,7 +110,8 @@ class SingleRun:
         c = self.case
         t0 = time.perf_counter()
         integrate.run_steps(self.state, 0, self.n, SUBSTEP, c.model, c.params, c.control,
-                            MIN_SPEED, STEPS_PER_LOG, self.out, 0)
+                            np.zeros(control.N_CSTATE), STRAIGHT, MIN_SPEED, STEPS_PER_LOG,
+                            self.out, 0)
         return time.perf_counter() - t0
 
 
@@ -151,7 +154,8 @@ class Batch:
         self.states[:] = self.start
         t0 = time.perf_counter()
         integrate.integrate_batch(self.states, self.n, SUBSTEP, self.models, self.params,
-                                  self.controls, self.min_speed, STEPS_PER_LOG, self.out,
+                                  self.controls, np.zeros((self.runs, control.N_CSTATE)),
+                                  STRAIGHT, self.min_speed, STEPS_PER_LOG, self.out,
                                   self.first_kinematic)
         return time.perf_counter() - t0
 

@@ -27,6 +27,8 @@ class RunResult:
     # Host backends with several impacts: each struck vehicle's trajectory (its metrics are in
     # metrics["events"]).
     trajectories: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    # The controller as run ("tuned" resolved to the law it found), when there is one run.
+    control: ControlSpec | None = None
 
 
 def model_start(scenario: Scenario) -> EgoState:
@@ -75,7 +77,8 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
         return _run_highway(scenario)
     takeover = model_takeover(scenario)
     takeover.advance(scenario.duration)
-    return RunResult(scenario, takeover.metrics(), _columns(takeover))
+    return RunResult(scenario, takeover.metrics(), _columns(takeover),
+                     control=takeover.control)
 
 
 def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
@@ -123,7 +126,7 @@ def write_run(result: RunResult, folder: Path) -> None:
     write_json(folder / "scenario.json", {
         **sc.model_dump(mode="json"),
         "resolved": {"vehicle": sc.vehicle.params().to_dict(),
-                     "control": sc.control.law().to_dict()},
+                     "control": (result.control or sc.control.spec()).to_dict()},
     })
 
 

@@ -62,7 +62,10 @@ class Takeover:
         if control.kind == "tuned":
             from postcrash.control.tune import tune
 
-            self.tuning = tune(control, vehicle=vehicle, model=model, start=start,
+            # Tuned in the path's frame: the straight path Y = 0 from the errors at the impact.
+            e_y, e_psi = reference.errors(start.x, start.y, start.psi)
+            local = EgoState(start.vx, start.vy, start.wz, 0.0, float(e_y), float(e_psi))
+            self.tuning = tune(control, vehicle=vehicle, model=model, start=local,
                                duration=duration, thresholds=thresholds, min_speed=min_speed)
             control = self.tuning.spec
         self.control = control

@@ -36,6 +36,9 @@ __all__ = ["BRAKE", "EXTERNAL", "F_I", "FEEDBACK", "HEURISTIC", "KIND", "KIND_ID
            "N_CSTATE", "NONE", "PRESETS", "ControlSpec", "RecoveryLaw", "law", "pack", "pulse"]
 
 PREVIEW_S = 0.2  # curvature is read this far ahead of the car: the steering's lag
+# The limits are applied a hair inside their values, so that a ramp at the limit, measured as
+# the finite difference of two logged floats, never reads above it by a rounding.
+_INSIDE = 1.0 - 1e-12
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,8 @@ def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
     c = spec.law.with_overrides(kind=kind if kind in ("none", "heuristic", "external")
                                 else "none").as_array(vehicle.k_d, vx0)
     c[L.KIND] = KIND_IDS[kind]
-    c[L.MAX_STEER], c[L.MAX_STEER_RATE] = spec.max_steer_rad, spec.max_steer_rate_rad_s
+    c[L.MAX_STEER] = spec.max_steer_rad * _INSIDE
+    c[L.MAX_STEER_RATE] = spec.max_steer_rate_rad_s * _INSIDE
     c[L.PREVIEW_S] = PREVIEW_S
     curved = bool(np.any(path.curvature != 0.0))
     if kind in ("feedback", "brake") or (kind == "heuristic" and spec.feedforward and curved):

@@ -34,7 +34,7 @@ from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 
 from postcrash.contacts import ContactLog
-from postcrash.control import RecoveryLaw
+from postcrash.control import ControlSpec, RecoveryLaw
 from postcrash.highway.frames import from_highway, to_highway
 from postcrash.highway.road import FastRoad
 from postcrash.path import ReferencePath
@@ -43,13 +43,16 @@ from postcrash.takeover import EgoState, Takeover, steps_in
 
 STATUS_LEFT_ROAD = "left_road"
 TAKEOVER_COLOR = (230, 120, 0)  # the ego while postcrash drives it
-_LANE_SAMPLE_M = 5.0  # spacing of the points of a lane's reference polyline
+_LANE_SAMPLE_M = 1.0  # spacing of the points of a curved lane's reference polyline
+_PATH_BEHIND_M = 30.0  # the reference path starts this far behind the ego
+_PATH_MARGIN_M = 200.0  # and reaches this far beyond the recovery's duration at its speed
 
 
 def _load_kernel() -> None:
     """Load (or compile) the RK4 kernel once a process, before an episode runs, so the first
     impact does not stall a frame."""
-    Takeover(vehicle=VehicleSection().params(), model="generalized", law=RecoveryLaw(kind="none"),
+    Takeover(vehicle=VehicleSection().params(), model="generalized",
+             control=ControlSpec(kind="none", law=RecoveryLaw(kind="none")),
              start=EgoState(30.0, 0.0, 0.0, 0.0, 0.0, 0.0), substep=0.01, log_interval=0.01,
              duration=0.01, reference=ReferencePath.straight()).advance(0.01)
 
@@ -144,7 +147,7 @@ class CollisionRecoveryEnv(HighwayEnv):
             raise ValueError(f"action_mode {c['action_mode']!r}: expected 'heuristic' or 'agent'")
         self._vehicle = VehicleSection(**c["vehicle"]).params()
         self._model = ModelSection(**c["model"])
-        self._law = ControlSection(**c["control"]).law()
+        self._control = ControlSection(**c["control"]).spec()
         self._thresholds = MetricsSection(**c["metrics"]).thresholds()
 
     def update_metadata(self, video_real_time_ratio: float = 1) -> None:
@@ -249,11 +252,13 @@ class CollisionRecoveryEnv(HighwayEnv):
         x, y, psi = from_highway(*ego.position, ego.heading)
         c = self.config["collision"]
         self.impact_lane = ego.lane_index
-        self.reference = self._lane_path(ego.lane_index)
-        law = self._law if self.config["action_mode"] == "heuristic" else RecoveryLaw(
-            kind="external", f_i=self._law.f_i)
+        self.reference = self._route_path(ego)
+        control = self._control
+        if self.config["action_mode"] == "agent":
+            control = ControlSpec(kind="external",
+                                  law=RecoveryLaw(kind="external", f_i=control.law.f_i))
         self.takeover = Takeover(
-            vehicle=self._vehicle, model=self._model.name, law=law,
+            vehicle=self._vehicle, model=self._model.name, control=control,
             start=EgoState(vx=ego.speed, vy=c["vy0"], wz=c["wz0"], x=x, y=y, psi=psi),
             substep=self.config["substep"], log_interval=self.config["log_interval"],
             duration=self.config["recovery_duration"], reference=self.reference,
@@ -267,13 +272,29 @@ class CollisionRecoveryEnv(HighwayEnv):
         key = tuple(lane_index)
         if key not in self._lane_paths:
             lane = self.road.network.get_lane(lane_index)
-            if isinstance(lane, StraightLane):
-                s = np.array([0.0, lane.length])
-            else:
-                s = np.linspace(0.0, lane.length, max(2, int(lane.length / _LANE_SAMPLE_M) + 1))
-            points = [from_highway(*lane.position(si, 0.0), 0.0)[:2] for si in s]
-            self._lane_paths[key] = ReferencePath(np.array(points))
+            self._lane_paths[key] = ReferencePath.smoothed(_centreline(lane, 0.0, lane.length))
         return self._lane_paths[key]
+
+    def _route_path(self, vehicle: Vehicle) -> ReferencePath:
+        """The vehicle's lane continued along its route (or, without one, the lanes highway-env
+        would take next: the closest), from a little behind it to beyond the recovery."""
+        network = self.road.network
+        index = vehicle.lane_index
+        lane = network.get_lane(index)
+        start = max(0.0, lane.local_coordinates(vehicle.position)[0] - _PATH_BEHIND_M)
+        need = (_PATH_BEHIND_M + _PATH_MARGIN_M
+                + self.config["recovery_duration"] * max(vehicle.speed, 1.0))
+        route = list(getattr(vehicle, "route", None) or [])
+        pieces, length = [], 0.0
+        while True:
+            pieces.append(_centreline(lane, start, lane.length))
+            length += lane.length - start
+            following = network.next_lane(index, route=route,
+                                          position=lane.position(lane.length, 0.0))
+            if length >= need or tuple(following) == tuple(index):
+                break
+            index, lane, start = following, network.get_lane(following), 0.0
+        return ReferencePath.smoothed(np.concatenate(pieces))
 
     def _apply(self, action) -> None:
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
@@ -351,3 +372,12 @@ class CollisionRecoveryEnv(HighwayEnv):
             "max_neighbour_decel_mps2": self.max_neighbour_decel_mps2,
         })
         return record
+
+
+def _centreline(lane, start: float, end: float) -> np.ndarray:
+    """World-frame points of a lane's centreline from station ``start`` to ``end``."""
+    if isinstance(lane, StraightLane):
+        s = np.array([start, end])
+    else:
+        s = np.linspace(start, end, max(2, int((end - start) / _LANE_SAMPLE_M) + 1))
+    return np.array([from_highway(*lane.position(si, 0.0), 0.0)[:2] for si in s])
