@@ -49,6 +49,16 @@ def test_check_validates_without_writing(cli, tmp_path):
     ('[model]\nname = "bycicle"\n', [], ["model.name", "'bycicle'", "'generalized'"]),
     ("", ["collision.vx0=0"], ["collision.vx0", "> 0", "--set"]),
     ("[collision\nvx0 = 3\n", [], ["not valid TOML", "line 1"]),
+    ('[control]\nkind = "feedback"\ngain = 2.0\n', [], ["control.gain", "unknown key",
+                                                        "max_steer_rad"]),
+    ('[control]\nkind = "feedback"\n', ["control.max_steer_rad=0"],
+     ["control.max_steer_rad", "> 0"]),
+    ('[control]\nkind = "feedback"\nmax_steer_rate_rad_s = -0.6\n', [],
+     ["control.max_steer_rate_rad_s", "> 0"]),
+    ('[control]\nkind = "feedback"\nrate_hz = 300.0\n', [],
+     ["control.rate_hz", "300.0", "whole number of substeps"]),
+    ('[control]\nkind = "tuned"\ntune_budget = 0\n', [], ["control.tune_budget", "> 0"]),
+    ('[control]\nkind = "pid"\n', [], ["control.kind", "'pid'", "'feedback'"]),
 ])
 def test_bad_input_exits_2_with_one_message_and_writes_nothing(cli, tmp_path, content, sets,
                                                                needles):

@@ -125,8 +125,8 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
     steps_per_log.
 
     ``c`` is the run's control record and ``cs`` its control state (updated in place, kept by
-    the caller between calls); the controller is updated at the start of every step its rate
-    falls on, from the state there, and reads its errors from ``path`` (a path table).
+    the caller between calls); the controller is updated at every step its rate falls on, from
+    the state there, and reads its errors from ``path`` (a path table).
     A step starting below min_speed, or one whose stages would fall below half of it, is taken
     by the kinematic model (DESIGN §3.5): no stage ever divides by a vanishing vx.
     Returns (next free row, first global step taken kinematically or -1).
@@ -135,13 +135,12 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
     vx, vy, wz, x, y, psi = state[0], state[1], state[2], state[3], state[4], state[5]
     first_kinematic = -1
     vx_floor = 0.5 * min_speed
+    if k0 >= cs[NEXT_K]:
+        update(k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
     d, f = inputs(k0 * h, c, cs)
     # Steps left until the next log row: a countdown, not a modulo each step.
     until_log = steps_per_log - k0 % steps_per_log
     for k in range(k0, k0 + n):
-        if k >= cs[NEXT_K]:
-            update(k, h, c, cs, vx, vy, wz, x, y, psi, p, path)
-            d, f = inputs(k * h, c, cs)
         ok = False
         if vx >= min_speed:
             nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(False, model, vx, vy, wz, x, y,
@@ -155,6 +154,10 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
                 first_kinematic = k
         vx, vy, wz = _flush(nvx), _flush(nvy), _flush(nwz)
         x, y, psi = _flush(nx), _flush(ny), _flush(npsi)
+        if k + 1 >= cs[NEXT_K]:
+            # An update at the step's end, from the state there: the log shows its inputs.
+            update(k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
+            nd, nf = inputs((k + 1) * h, c, cs)
         d, f = nd, nf
         until_log -= 1
         if until_log == 0:

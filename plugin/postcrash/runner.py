@@ -12,7 +12,7 @@ from postcrash.control import ControlSpec
 from postcrash.outputs import output_dir, write_json, write_table
 from postcrash.path import ReferencePath
 from postcrash.scenario import Scenario
-from postcrash.takeover import EgoState, Takeover
+from postcrash.takeover import EgoState, Takeover, resolve
 
 TRAJECTORY_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force",
                       "lateral_error", "heading_error")
@@ -40,15 +40,12 @@ def model_start(scenario: Scenario) -> EgoState:
 
 
 def resolve_control(scenario: Scenario, start: EgoState) -> ControlSpec:
-    """The scenario's controller for a model-backend run from ``start``: "tuned" tuned."""
-    spec = scenario.control.spec()
-    if spec.kind != "tuned":
-        return spec
-    from postcrash.control.tune import tune
-
-    return tune(spec, vehicle=scenario.vehicle.params(), model=scenario.model.name, start=start,
-                duration=scenario.duration, thresholds=scenario.metrics.thresholds(),
-                min_speed=scenario.model.min_speed).spec
+    """The scenario's controller for a model-backend run from ``start`` ("tuned" tuned), as
+    the run's Takeover resolves it."""
+    return resolve(scenario.control.spec(), vehicle=scenario.vehicle.params(),
+                   model=scenario.model.name, start=start, reference=ReferencePath.straight(),
+                   duration=scenario.duration, thresholds=scenario.metrics.thresholds(),
+                   min_speed=scenario.model.min_speed)[0]
 
 
 def model_takeover(scenario: Scenario) -> Takeover:

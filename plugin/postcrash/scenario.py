@@ -134,7 +134,8 @@ class ControlSection(_Section):
     max_steer_rate_rad_s: Positive = 0.6  # feedback
     brake_decel_mps2: Positive = 6.0  # brake
     brake_until_mps: NonNegative = 10.0 / 3.6  # brake: released at 10 km/h
-    design_model: Literal["generalized", "reference_3dof"] | None = None  # feedback's gains
+    # The model feedback's gains and tuned's law are designed on (default: the run's own).
+    design_model: Literal["generalized", "reference_3dof"] | None = None
     tune_budget: Annotated[int, Field(gt=0)] = 1600  # tuned: model runs the search may take
     tune_seed: Annotated[int, Field(ge=0)] = 0  # tuned
     tune_substep: Positive = 0.01  # s, tuned: the search's RK4 step

@@ -48,6 +48,23 @@ def steps_in(interval: float, substep: float, what: str) -> int:
     return n
 
 
+def resolve(control: ControlSpec, *, vehicle: VehicleParams, model: str, start: EgoState,
+            reference: ReferencePath, duration: float, thresholds: Thresholds,
+            min_speed: float) -> tuple[ControlSpec, object]:
+    """(the controller to run, its tuning or None): "tuned" is tuned here, for the impact's
+    state, on ``design_model`` where one is given (the paper's test of a law on another model),
+    in the path's frame (the straight path Y = 0 from the errors at the impact)."""
+    if control.kind != "tuned":
+        return control, None
+    from postcrash.control.tune import tune
+
+    e_y, e_psi = reference.errors(start.x, start.y, start.psi)
+    local = EgoState(start.vx, start.vy, start.wz, 0.0, float(e_y), float(e_psi))
+    tuning = tune(control, vehicle=vehicle, model=control.design_model or model, start=local,
+                  duration=duration, thresholds=thresholds, min_speed=min_speed)
+    return tuning.spec, tuning
+
+
 class Takeover:
     def __init__(self, *, vehicle: VehicleParams, model: str,
                  control: ControlSpec | None = None, start: EgoState, substep: float,
@@ -58,16 +75,9 @@ class Takeover:
         ``ControlSpec(kind=law.kind, law=law)``. "tuned" is tuned here, for ``start``."""
         if control is None:
             control = ControlSpec(kind=law.kind, law=law)
-        self.tuning = None
-        if control.kind == "tuned":
-            from postcrash.control.tune import tune
-
-            # Tuned in the path's frame: the straight path Y = 0 from the errors at the impact.
-            e_y, e_psi = reference.errors(start.x, start.y, start.psi)
-            local = EgoState(start.vx, start.vy, start.wz, 0.0, float(e_y), float(e_psi))
-            self.tuning = tune(control, vehicle=vehicle, model=model, start=local,
-                               duration=duration, thresholds=thresholds, min_speed=min_speed)
-            control = self.tuning.spec
+        control, self.tuning = resolve(control, vehicle=vehicle, model=model, start=start,
+                                       reference=reference, duration=duration,
+                                       thresholds=thresholds, min_speed=min_speed)
         self.control = control
         self._model = MODEL_IDS[model]
         self._params = vehicle.as_array()

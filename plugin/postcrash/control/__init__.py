@@ -53,7 +53,7 @@ class ControlSpec:
     max_steer_rate_rad_s: float = 0.6  # feedback
     brake_decel_mps2: float = brake.DECEL_MPS2
     brake_until_mps: float = brake.UNTIL_MPS
-    design_model: str | None = None  # feedback: the model its gains come from (the run's)
+    design_model: str | None = None  # the model feedback's gains / tuned's law come from
     tune_budget: int = 1600  # tuned: runs of the model the search may take
     tune_seed: int = 0  # tuned: the search's seed
     tune_substep: float = 0.01  # s, tuned: the search's RK4 step
