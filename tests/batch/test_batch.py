@@ -75,6 +75,9 @@ def test_a_batch_row_is_the_single_run_of_its_scenario(impacts):
     ("impacts_case2", 2000, ["collision.vy0", "collision.wz0"]),
     ("vehicles", 200, ["vehicle.preset", "vehicle.mass_scale"]),
     ("sumo_density", 40, ["sumo.scale", "sumo.seed"]),
+    ("controllers", 10000, ["collision.vy0", "collision.wz0", "control.kind"]),
+    ("model_mismatch", 4000, ["collision.vy0", "collision.wz0", "control.kind",
+                              "control.design_model", "model.name"]),
 ])
 def test_the_shipped_experiments_plan_their_runs(name, runs, keys):
     experiment = load_experiment(SCENARIOS / "experiments" / f"{name}.toml")
@@ -88,6 +91,16 @@ def test_the_shipped_experiments_plan_their_runs(name, runs, keys):
         assert 0.8 <= min(masses) and max(masses) <= 1.2
         assert {experiment.values(r)["vehicle.preset"] for r in plan} == {
             "paper", "commonroad_ford_escort", "commonroad_bmw_320i", "commonroad_vw_vanagon"}
+    if name == "controllers":
+        # Every kind is run on the same 2000 impacts (common random numbers).
+        by_kind: dict[str, list] = {}
+        for r in plan:
+            v = experiment.values(r)
+            by_kind.setdefault(v["control.kind"], []).append((v["collision.vy0"],
+                                                               v["collision.wz0"]))
+        impacts = list(by_kind.values())
+        assert len(impacts) == 5 and all(i == impacts[0] for i in impacts)
+        assert len(set(impacts[0])) == 2000
 
 
 def test_a_run_that_raises_is_an_error_row_and_the_batch_goes_on(tmp_path):

@@ -1,6 +1,6 @@
 """Experiment files: a base scenario, the keys to vary and how, and the plan of runs.
 
-A run's values depend only on the experiment's seed and the run's index, so a plan is the same
+A run's values depend only on the experiment's seed and the run's place, so a plan is the same
 whatever executes it, and an interrupted experiment resumes without drawing anything twice.
 """
 
@@ -95,6 +95,7 @@ class Run:
     index: int
     run_id: str
     point: dict[str, Value]  # the grid keys' values; the others are drawn by Experiment.values
+    sample: int = 0  # the run's number within its grid point
 
 
 @dataclass
@@ -120,13 +121,14 @@ class Experiment:
             fixed = dict(zip(grid_keys, point, strict=True))
             for sample in range(self.spec.runs):
                 index = p * self.spec.runs + sample
-                runs.append(Run(index, f"{self.spec.seed}-{index:06d}", fixed))
+                runs.append(Run(index, f"{self.spec.seed}-{index:06d}", fixed, sample))
         return runs
 
     def values(self, run: Run) -> dict[str, Value]:
         """The run's value of every varied key: its grid point, and draws from a generator
-        seeded by (seed, index) alone, in the file's order."""
-        rng = np.random.default_rng([self.spec.seed, run.index])
+        seeded by (seed, sample) alone, in the file's order. Every grid point draws the same
+        samples (common random numbers): grid points are compared on the same impacts."""
+        rng = np.random.default_rng([self.spec.seed, run.sample])
         return {key: run.point[key] if key in run.point else dist.draw(rng)
                 for key, dist in self.spec.vary.items()}
 
