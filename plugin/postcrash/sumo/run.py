@@ -23,11 +23,15 @@ from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario
 from postcrash.sumo import host
 from postcrash.sumo.frames import from_sumo, to_sumo
+from postcrash.sumo.route_path import route_path
 from postcrash.takeover import EgoState, Takeover
 
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
 _UNBOUNDED_SPEED = 1e3  # m/s
+# The path reaches this far beyond where the ego would be at the end of the recovery at its
+# speed at the impact (a recovery law may speed it up).
+PATH_MARGIN_M = 200.0
 
 _NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
                    tc.VAR_ACCELERATION]
@@ -65,22 +69,19 @@ class EgoRun:
         self.cg_to_front = s.cg_to_front if s.cg_to_front is not None else 0.5 * self.length
         x, y, psi = from_sumo(*v.getPosition(self.vid), v.getAngle(self.vid), self.cg_to_front)
         self.lane_at_impact = v.getLaneID(self.vid)
-        lane_index = v.getLaneIndex(self.vid)
-        edge = v.getRoadID(self.vid)
-        self.reference = ReferencePath(sim.lane.getShape(self.lane_at_impact))
-        # The road's outer edges: the outer lanes' centrelines and half their widths.
-        lanes = [f"{edge}_{i}" for i in range(sim.edge.getLaneNumber(edge))]
-        self.right_lane = (ReferencePath(sim.lane.getShape(lanes[0])),
-                           0.5 * sim.lane.getWidth(lanes[0]))
-        self.left_lane = (ReferencePath(sim.lane.getShape(lanes[-1])),
-                          0.5 * sim.lane.getWidth(lanes[-1]))
-        self.lane_index_at_impact = lane_index
-        self.road = [(sim.lane.getShape(lane), sim.lane.getWidth(lane)) for lane in lanes]
+        speed = v.getSpeed(self.vid)
+        # The ego's lane along its route for the whole recovery, and the road's edges beside it.
+        self.route = route_path(sim, self.vid, scenario.duration * speed + PATH_MARGIN_M)
+        self.reference = self.route.path
+        # The lanes of the edges the path runs along (what the run's plot draws).
+        edges = dict.fromkeys(sim.lane.getEdgeID(lane) for lane in self.route.lanes
+                              if not lane.startswith(":"))
+        self.road = [(sim.lane.getShape(lane), sim.lane.getWidth(lane)) for edge in edges
+                     for lane in (f"{edge}_{i}" for i in range(sim.edge.getLaneNumber(edge)))]
         self.takeover = Takeover(
             vehicle=scenario.vehicle.params(), model=scenario.model.name,
-            law=scenario.control.law(),
-            start=EgoState(vx=v.getSpeed(self.vid), vy=event.vy0, wz=event.wz0, x=x, y=y,
-                           psi=psi),
+            control=scenario.control.spec(),
+            start=EgoState(vx=speed, vy=event.vy0, wz=event.wz0, x=x, y=y, psi=psi),
             substep=scenario.substep, log_interval=scenario.log_interval,
             duration=scenario.duration, reference=self.reference,
             thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed)
@@ -124,11 +125,7 @@ class EgoRun:
                                    neighbours, sumo_contacts)
         if self.driving:
             st = self.takeover.state
-            right, half_right = self.right_lane
-            left, half_left = self.left_lane
-            off_right = right.errors([st.x], [st.y], [st.psi])[0][0] < -half_right
-            off_left = left.errors([st.x], [st.y], [st.psi])[0][0] > half_left
-            if off_right or off_left:
+            if self.route.off_road(st.x, st.y, st.psi):
                 self._gone(STATUS_LEFT_ROAD)
             elif self._past_a_dead_end(st.x, st.y):
                 self._gone(STATUS_LEFT_NETWORK)
@@ -208,7 +205,8 @@ class EgoRun:
             "vx0_mps": self.takeover.start.vx,
             "lane_at_impact": self.lane_at_impact,
             "lane_at_end": self.final_lane,
-            "back_in_original_lane": self.final_lane == self.lane_at_impact,
+            # The lane at the impact, or where it leads along the route (DESIGN §2).
+            "back_in_original_lane": self.final_lane in self.route.lanes,
             **n.contacts.record(),
             "min_ttc_s": ssm_min_ttc,
             "max_neighbour_decel_mps2": n.max_decel_mps2,
