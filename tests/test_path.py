@@ -140,3 +140,26 @@ def test_wrap_angle_result_is_in_the_half_open_range(a):
     assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-12)
     assert math.isclose(math.sin(w), math.sin(a), abs_tol=1e-12)
 
+
+
+def test_yaw_rate_error_is_the_turn_beyond_the_paths():
+    # A car driving a 500 m arc at 30 m/s turns at 0.06 rad/s: on its path, its yaw-rate error
+    # is zero; turning twice as fast it is that much.
+    radius, speed = 500.0, 30.0
+    a = np.linspace(0.0, 1.2, 61)
+    path = ReferencePath.smoothed(np.c_[radius * np.sin(a), radius - radius * np.cos(a)])
+    b = a[10:-10]
+    x, y = radius * np.sin(b), radius - radius * np.cos(b)
+    on_path = path.yaw_rate_error(x, y, b, np.full(len(b), speed), np.zeros(len(b)),
+                                  np.full(len(b), speed / radius))
+    np.testing.assert_allclose(on_path, 0.0, atol=1e-3)
+    twice = path.yaw_rate_error(x, y, b, np.full(len(b), speed), np.zeros(len(b)),
+                                np.full(len(b), 2 * speed / radius))
+    np.testing.assert_allclose(twice, speed / radius, atol=1e-3)
+    straight = ReferencePath.straight()
+    wz = np.array([0.1, -0.2])
+    assert straight.yaw_rate_error(np.zeros(2), np.zeros(2), np.zeros(2), np.ones(2),
+                                   np.zeros(2), wz) is not None
+    np.testing.assert_array_equal(
+        straight.yaw_rate_error(np.zeros(2), np.zeros(2), np.zeros(2), np.ones(2), np.zeros(2),
+                                wz), wz)

@@ -31,8 +31,8 @@ _OUT = ("recovered", "time_to_recovery_s", "peak_lateral_deviation_m", "final_la
 
 
 @njit(cache=True, nogil=True)
-def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, lateral_m, heading_rad, yaw_rad_s,
-             hold_s, out):
+def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, e_wz, lateral_m, heading_rad,
+             yaw_rad_s, hold_s, out):
     """All metrics of each run (a row of the 2-D inputs) in one pass over its samples."""
     n_runs, n = t.shape
     for r in range(n_runs):
@@ -43,7 +43,7 @@ def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, lateral_m, heading_rad, ya
         peak_ratio, k_ratio, peak_back = -1.0, -1, 0.0
         for k in range(n):
             a_ey, a_wz = abs(e_y[r, k]), abs(wz[r, k])
-            if a_ey > lateral_m or abs(e_psi[r, k]) > heading_rad or a_wz > yaw_rad_s:
+            if a_ey > lateral_m or abs(e_psi[r, k]) > heading_rad or abs(e_wz[r, k]) > yaw_rad_s:
                 last_outside = k
             peak_ey = max(peak_ey, a_ey)
             peak_wz = max(peak_wz, a_wz)
@@ -80,19 +80,23 @@ def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, lateral_m, heading_rad, ya
 
 def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarray,
                      steer: np.ndarray, force: np.ndarray, lateral_error: np.ndarray,
-                     heading_error: np.ndarray, thresholds: Thresholds) -> dict[str, np.ndarray]:
+                     heading_error: np.ndarray, thresholds: Thresholds,
+                     yaw_rate_error: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The §4 ego metrics, each an array over the leading axes (a 0-d array for one run).
 
     Peaks are taken over the logged samples; the steering rate is the finite difference of
     consecutive samples. Time to recovery is the earliest logged t from which |e_y|, |e_ψ| and
-    |wz| stay inside their thresholds to the end of the run, with at least ``hold_s`` left; NaN
-    where a run did not recover (the writers turn it into a null).
+    the yaw rate relative to the path's (``yaw_rate_error``; wz itself on a straight path, the
+    default) stay inside their thresholds to the end of the run, with at least ``hold_s``
+    left; NaN where a run did not recover (the writers turn it into a null). In a bend a car
+    on its path turns at the path's rate: only what it turns beyond that is a yaw-rate error.
     """
     lead = np.shape(t)[:-1]
     n = np.shape(t)[-1]
+    e_wz = wz if yaw_rate_error is None else yaw_rate_error
     # Views, not copies: a batch's columns are strided slices of the kernel's log.
     rows = [np.asarray(a, dtype=np.float64).reshape(-1, n)
-            for a in (t, vx, vy, wz, steer, force, lateral_error, heading_error)]
+            for a in (t, vx, vy, wz, steer, force, lateral_error, heading_error, e_wz)]
     out = np.empty((rows[0].shape[0], len(_OUT)))
     _measure(*rows, thresholds.lateral_error_m, math.radians(thresholds.heading_error_deg),
              thresholds.yaw_rate_rad_s, thresholds.hold_s, out)

@@ -123,6 +123,20 @@ class ReferencePath:
         seg = int(np.argmin(np.hypot(lateral, np.clip(along, lo, hi) - along)))
         return float(self._station0[seg] + np.clip(along[seg], lo[seg], hi[seg]))
 
+    def yaw_rate_error(self, x: np.ndarray, y: np.ndarray, psi: np.ndarray, vx: np.ndarray,
+                       vy: np.ndarray, wz: np.ndarray) -> np.ndarray:
+        """wz minus the path's turn rate at the car's speed along it, κ·s' with
+        s' = (vx·cos e_ψ − vy·sin e_ψ) / (1 − κ·e_y) (the Frenet frame); wz on a straight
+        path, bit for bit."""
+        wz = np.asarray(wz, dtype=np.float64)
+        if not self.curvature.any():
+            return wz
+        e_y, e_psi = self.errors(x, y, psi)
+        kappa = np.interp(np.vectorize(self.station)(x, y), self.table()[:, PS],
+                          self.curvature)
+        s_dot = (vx * np.cos(e_psi) - vy * np.sin(e_psi)) / (1.0 - kappa * e_y)
+        return wz - kappa * s_dot
+
     def errors(self, x: np.ndarray, y: np.ndarray,
                psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lateral error, heading error) of CG positions and yaws against the path.

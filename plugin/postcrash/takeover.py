@@ -159,9 +159,11 @@ class Takeover:
 
     def metrics(self) -> dict[str, object]:
         tr = self.trajectory()
+        e_wz = self._reference.yaw_rate_error(tr["x"], tr["y"], tr["psi"], tr["vx"], tr["vy"],
+                                              tr["wz"])
         record = as_record(recovery_metrics(
             tr["t"], tr["vx"], tr["vy"], tr["wz"], tr["steer"], tr["force"],
-            tr["lateral_error"], tr["heading_error"], self._thresholds))
+            tr["lateral_error"], tr["heading_error"], self._thresholds, e_wz))
         record["status"] = self.status
         record["kinematic_from_s"] = self.kinematic_from_s
         return record
