@@ -72,6 +72,24 @@ def plot_paths(curves: Sequence[Curve], title: str, path: Path) -> None:
     _save(fig, path)
 
 
+def plot_convergence(history: Sequence[float], cost_start: float, duration: float, title: str,
+                     path: Path) -> None:
+    """A tuning's search (``control.kind = "tuned"``): the best cost after each generation,
+    against the starting law's cost. Below ``duration`` the run recovers and the cost is its
+    time to recovery (s); above it, it does not."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    generations = np.arange(1, len(history) + 1)
+    ax.plot(generations, history, "o-", ms=3, label="best cost")
+    ax.axhline(cost_start, color="C1", ls="--", label=f"starting law ({cost_start:.2f})")
+    ax.axhline(duration, color="0.4", lw=0.8, ls=":", label=f"duration ({duration:g} s): "
+               "below, the time to recovery")
+    ax.set(xlabel="generation", ylabel="cost [s]", title=title)
+    ax.set_xlim(0, max(len(history), 1) + 1)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
 def _offset(polyline: np.ndarray, distance: float) -> np.ndarray:
     """The polyline moved ``distance`` to its left (a lane edge from its centreline)."""
     seg = np.diff(polyline, axis=0)
