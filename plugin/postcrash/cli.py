@@ -46,6 +46,19 @@ def _parser() -> argparse.ArgumentParser:
     batch.add_argument("--resume", action="store_true",
                        help="finish an interrupted experiment in its folder")
 
+    tune = sub.add_parser(
+        "tune", help="tune the paper's law for a scenario's impact (control.kind = tuned)",
+        description="Optimise the paper's heuristic law (Table 2's form) for the scenario's "
+        "impact on its model (control.design_model if given), starting from its [control] "
+        "law, as control.kind = \"tuned\" "
+        "does at the impact. The impact is collision.vx0, vy0, wz0 on the path Y = 0 for any "
+        "backend: a SUMO or highway-env scenario is tuned as the model backend would run it. "
+        "Writes DIR/control.toml (a [control] table to paste into the scenario), "
+        "DIR/tune.json and DIR/convergence.png.")
+    tune.add_argument("scenario", type=Path)
+    tune.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
+    tune.add_argument("--set", dest="sets", **sets)
+
     paper = sub.add_parser("paper", help="reproduce the paper's Cases 1 and 2 (Figs. 2-6)")
     paper.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
     return parser
@@ -124,6 +137,34 @@ def _dispatch(args: argparse.Namespace) -> int:
               + f", worst {s['worst_run_id']} -> {args.output}")
         for line in group_lines(s):
             print(f"  {line}")
+        return EXIT_OK
+    if args.command == "tune":
+        from postcrash.control.tune import control_toml
+        from postcrash.outputs import output_dir, write_json
+        from postcrash.plots import plot_convergence
+        from postcrash.runner import model_takeover
+
+        scenario = load_scenario(args.scenario, [*args.sets, "control.kind=tuned"])
+        # The model backend's run of the impact: "tuned" tunes at its start, then it runs the
+        # law it found at the scenario's sub-step.
+        run = model_takeover(scenario)
+        run.advance(scenario.duration)
+        tuning, metrics = run.tuning, run.metrics()
+        tuned_on = scenario.control.design_model or scenario.model.name
+        with output_dir(args.output) as folder:
+            (folder / "control.toml").write_text(control_toml(tuning, scenario.name),
+                                                 encoding="utf-8")
+            write_json(folder / "tune.json", {
+                "scenario": scenario.name, "model": tuned_on,
+                "impact": {"vx0": run.start.vx, "vy0": run.start.vy, "wz0": run.start.wz},
+                **tuning.record(), "run": {"model": scenario.model.name, **metrics}})
+            plot_convergence(tuning.history, tuning.cost_start, scenario.duration,
+                             f"{scenario.name}: tuning on {tuned_on}",
+                             folder / "convergence.png")
+        print(f"{scenario.name}: cost {tuning.cost_start:.3f} s -> {tuning.cost:.3f} s in "
+              f"{tuning.evaluations} runs, {tuning.generations} generations, "
+              f"{tuning.wall_s:.2f} s; " + _summary("run at the scenario's sub-step", metrics)
+              + f" -> {args.output}")
         return EXIT_OK
     if args.command == "paper":
         from postcrash.paper import reproduce
