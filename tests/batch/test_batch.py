@@ -76,7 +76,7 @@ def test_a_batch_row_is_the_single_run_of_its_scenario(impacts):
     ("vehicles", 200, ["vehicle.preset", "vehicle.mass_scale"]),
     ("sumo_density", 40, ["sumo.scale", "sumo.seed"]),
     ("controllers", 10000, ["collision.vy0", "collision.wz0", "control.kind"]),
-    ("model_mismatch", 4000, ["collision.vy0", "collision.wz0", "control.kind",
+    ("model_mismatch", 2000, ["collision.vy0", "collision.wz0", "control.kind",
                               "control.design_model", "model.name"]),
 ])
 def test_the_shipped_experiments_plan_their_runs(name, runs, keys):
