@@ -59,6 +59,9 @@ def test_check_validates_without_writing(cli, tmp_path):
      ["control.rate_hz", "300.0", "whole number of substeps"]),
     ('[control]\nkind = "tuned"\ntune_budget = 0\n', [], ["control.tune_budget", "> 0"]),
     ('[control]\nkind = "pid"\n', [], ["control.kind", "'pid'", "'feedback'"]),
+    ("", ["duration=1e12"], ["duration", "fits in memory", "GiB"]),
+    ('[model]\ntyres = "slick"\n', [], ["model.tyres", "'fiala'"]),
+    ("[vehicle]\nfriction = 0.0\n", [], ["vehicle.friction", "> 0"]),
 ])
 def test_bad_input_exits_2_with_one_message_and_writes_nothing(cli, tmp_path, content, sets,
                                                                needles):
@@ -100,3 +103,14 @@ def test_usage_errors_exit_2(cli):
     assert cli("run").returncode == 2
     assert cli("fly").returncode == 2
     assert cli("--help").returncode == 0
+
+
+def test_a_diverging_run_completes_with_its_status_and_message(cli, tmp_path):
+    out = tmp_path / "tiny"
+    r = cli("run", CASE1, "-o", out, "--set", "vehicle.m=1e-9")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "diverged" and "needs a substep below" in metrics["message"]
+    table = pq.read_table(out / "trajectory.parquet")
+    for name in table.column_names:
+        assert np.all(np.isfinite(table.column(name).to_numpy())), name

@@ -35,11 +35,12 @@ def run(start, model, law, h, n, *, params=PAPER, steps_per_log=1, min_speed=1.0
     state = np.array(start, dtype=np.float64)
     out = integrate.new_log(n // steps_per_log + 1)
     cs = np.zeros(control.N_CSTATE)
-    integrate.log_state(state, 0, h, params.as_array(), law, cs, STRAIGHT, out, 0)
-    rows, first_kinematic = integrate.run_steps(state, 0, n, h, model, params.as_array(), law,
-                                                cs, STRAIGHT, min_speed, steps_per_log, out,
-                                                1)
-    assert rows == len(out)
+    integrate.log_state(state, 0, h, model, params.as_array(), law, cs, STRAIGHT, min_speed, out,
+                        0)
+    rows, first_kinematic, diverged = integrate.run_steps(
+        state, 0, n, h, model, params.as_array(), law, cs, STRAIGHT, min_speed, steps_per_log,
+        out, 1)
+    assert rows == len(out) and diverged == -1
     return state, out, first_kinematic
 
 
@@ -99,12 +100,13 @@ def cut_run(start, model, law, h, n, chunk, steps_per_log, params=PAPER, min_spe
     state = np.array(start, dtype=np.float64)
     out = integrate.new_log(n // steps_per_log + 1)
     cs = np.zeros(control.N_CSTATE)
-    integrate.log_state(state, 0, h, params.as_array(), law, cs, STRAIGHT, out, 0)
+    integrate.log_state(state, 0, h, model, params.as_array(), law, cs, STRAIGHT, min_speed, out,
+                        0)
     row, k, first_kinematic = 1, 0, -1
     while k < n:
         m = min(chunk, n - k)
-        row, fk = integrate.run_steps(state, k, m, h, model, params.as_array(), law, cs,
-                                      STRAIGHT, min_speed, steps_per_log, out, row)
+        row, fk, _ = integrate.run_steps(state, k, m, h, model, params.as_array(), law, cs,
+                                         STRAIGHT, min_speed, steps_per_log, out, row)
         if first_kinematic < 0 and fk >= 0:
             first_kinematic = fk
         k += m
@@ -153,8 +155,10 @@ def test_batch_rows_are_bit_identical_to_single_runs():
     out = np.empty((len(runs), n // steps_per_log + 1, integrate.N_LOG))
     first_kinematic = np.full(len(runs), -7, dtype=np.int64)
     cstates = np.zeros((len(runs), control.N_CSTATE))
+    diverged = np.full(len(runs), -7, dtype=np.int64)
     integrate.integrate_batch(states, n, h, model_ids, params, controls, cstates, STRAIGHT,
-                              min_speed, steps_per_log, out, first_kinematic)
+                              min_speed, steps_per_log, out, first_kinematic, diverged)
+    assert np.all(diverged == -1)
     for i, (start, model, law, veh) in enumerate(runs):
         state, log, fk = run(start, model, law, h, n, params=veh, steps_per_log=steps_per_log)
         np.testing.assert_array_equal(out[i], log, err_msg=f"run {i}")
@@ -185,7 +189,8 @@ def test_run_steps_from_an_offset_logs_only_at_multiples():
     law = paper_law(1, models.GENERALIZED)
     state = case_start(1)
     out = np.full((5, integrate.N_LOG), np.nan)
-    row, _ = integrate.run_steps(state, 3, 25, 1e-3, models.GENERALIZED, PAPER.as_array(), law,
+    row, _, _ = integrate.run_steps(state, 3, 25, 1e-3, models.GENERALIZED, PAPER.as_array(),
+                                    law,
                                  np.zeros(control.N_CSTATE), STRAIGHT, 1.0, 10, out, 2)
     assert row == 4  # steps ending at 10 and 20 (of 4..28)
     np.testing.assert_array_equal(out[2:4, integrate.T], [10e-3, 20e-3])

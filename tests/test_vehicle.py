@@ -1,4 +1,5 @@
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -57,12 +58,14 @@ def test_commonroad_ford_escort_geometry():
 
 def _distinct() -> VehicleParams:
     return VehicleParams(m=1.0, iz=2.0, lf=3.0, lr=4.0, c_af=5.0, c_ar=6.0, mu0=7.0, mu1=8.0,
-                         g=9.0, k_d=10.0)
+                         g=9.0, k_d=10.0, friction=11.0, max_steer_rad=12.0,
+                         max_steer_rate_rad_s=13.0, max_force_n=14.0, max_brake_n=15.0,
+                         tyre_c=1.5, tyre_d=17.0, tyre_e=0.0, tyre_k=19.0)
 
 
 def test_as_tuple_order_matches_index_constants():
     t = _distinct().as_tuple()
-    assert len(t) == vehicle.N_PARAMS == 10
+    assert len(t) == vehicle.N_PARAMS == 20
     assert t[vehicle.M] == 1.0
     assert t[vehicle.IZ] == 2.0
     assert t[vehicle.LF] == 3.0
@@ -73,7 +76,21 @@ def test_as_tuple_order_matches_index_constants():
     assert t[vehicle.MU1] == 8.0
     assert t[vehicle.G] == 9.0
     assert t[vehicle.K_D] == 10.0
+    assert t[vehicle.FRICTION] == 11.0
+    assert (t[vehicle.MAX_STEER], t[vehicle.MAX_STEER_RATE], t[vehicle.MAX_FORCE],
+            t[vehicle.MAX_BRAKE]) == (12.0, 13.0, 14.0, 15.0)
+    assert (t[vehicle.TYRE_C], t[vehicle.TYRE_D], t[vehicle.TYRE_E], t[vehicle.TYRE_K]) == (
+        1.5, 17.0, 0.0, 19.0)
+    # The Magic Formula's peak: C·atan(x) = π/2 with E = 0, x = tan(π/3) at C = 1.5.
+    assert t[vehicle.TYRE_X_PEAK] == pytest.approx(math.tan(math.pi / 3.0), rel=1e-12)
     assert all(type(v) is float for v in t)
+
+
+def test_no_limit_is_an_infinite_one_in_the_kernel():
+    t = PRESETS["paper"].as_tuple()
+    assert all(t[i] == math.inf for i in (vehicle.MAX_STEER, vehicle.MAX_STEER_RATE,
+                                         vehicle.MAX_FORCE, vehicle.MAX_BRAKE))
+    assert PRESETS["paper"].friction == 1.0
 
 
 def test_as_array_matches_as_tuple():
@@ -86,7 +103,26 @@ def test_as_array_matches_as_tuple():
 
 
 def test_field_names_follow_kernel_order():
-    assert vehicle.FIELD_NAMES == ("m", "iz", "lf", "lr", "c_af", "c_ar", "mu0", "mu1", "g", "k_d")
+    assert vehicle.FIELD_NAMES == ("m", "iz", "lf", "lr", "c_af", "c_ar", "mu0", "mu1", "g", "k_d",
+                                   "friction", "max_steer_rad", "max_steer_rate_rad_s",
+                                   "max_force_n", "max_brake_n", "tyre_c", "tyre_d", "tyre_e",
+                                   "tyre_k")
+
+
+@pytest.mark.parametrize(("name", "number"), [("commonroad_ford_escort", 1),
+                                              ("commonroad_bmw_320i", 2),
+                                              ("commonroad_vw_vanagon", 3)])
+def test_commonroad_presets_come_from_the_package(name, number):
+    import importlib
+
+    module = importlib.import_module(f"vehiclemodels.parameters_vehicle{number}")
+    cr = getattr(module, f"parameters_vehicle{number}")()
+    p = PRESETS[name]
+    assert (p.m, p.iz, p.lf, p.lr) == (cr.m, cr.I_z, cr.a, cr.b)
+    assert (p.max_steer_rad, p.max_steer_rate_rad_s) == (cr.steering.max, cr.steering.v_max)
+    assert p.max_force_n == p.max_brake_n == 0.5 * cr.m * cr.longitudinal.a_max
+    assert (p.tyre_c, p.tyre_d, p.tyre_e, p.tyre_k) == (cr.tire.p_cy1, cr.tire.p_dy1,
+                                                        cr.tire.p_ey1, cr.tire.p_ky1)
 
 
 def test_params_are_frozen():

@@ -14,13 +14,22 @@ import numpy as np
 from numba import njit, prange
 
 from postcrash.control.kernel import inputs, update
-from postcrash.control.layout import NEXT_K
-from postcrash.models import dynamic, kinematic, planar
+from postcrash.control.layout import D_ACT, NEXT_K
+from postcrash.models import dynamic, kinematic, planar, tyre_use
+from postcrash.vehicle import MAX_BRAKE, MAX_FORCE, MAX_STEER, MAX_STEER_RATE
 
-# Columns of a log row.
-T, VX, VY, WZ, X, Y, PSI, STEER, FORCE = range(9)
-N_LOG = 9
-LOG_NAMES = ("t", "vx", "vy", "wz", "x", "y", "psi", "steer", "force")
+# Columns of a log row: the state, the inputs applied, and what the tyres do there: the
+# lateral acceleration a_y = vy' + vx·wz, the larger share of an axle's friction circle used,
+# and 1 where an axle slides (beyond its peak).
+T, VX, VY, WZ, X, Y, PSI, STEER, FORCE, AY, TYRE_USE, SLIDING = range(12)
+N_LOG = 12
+LOG_NAMES = ("t", "vx", "vy", "wz", "x", "y", "psi", "steer", "force", "lateral_accel",
+             "tyre_use", "sliding")
+
+# A step whose velocities come out beyond these has left the physics: RK4 is unstable at this
+# sub-step for the vehicle (its fastest mode), and the run ends as diverged.
+_BLOWUP_MPS = 1e4
+_BLOWUP_RAD_S = 1e4
 
 # States decay exponentially after an impact and reach subnormal floats after ~70 s, where float
 # arithmetic is many times slower. Below this magnitude a state is physically zero; flushing it
@@ -67,14 +76,12 @@ def _stage(kin, model, vx, vy, wz, sin_psi, cos_psi, d, f, p):
 
 
 @njit(cache=True, inline="always")
-def _rk4(kin, model, vx, vy, wz, x, y, psi, k, h, p, c, cs, d0, f0):
-    """One classic RK4 step from t = k·h; the inputs at the step's start (d0, f0) are passed in.
+def _rk4(kin, model, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end, f_end):
+    """One classic RK4 step of length h, with the inputs at its start, middle and end.
 
-    Returns the new state, the least vx any stage saw, and the inputs at the step's end.
+    Returns the new state and the least vx any stage saw.
     """
     half = 0.5 * h
-    d_half, f_half = inputs((k + 0.5) * h, c, cs)
-    d_end, f_end = inputs((k + 1) * h, c, cs)
     s1, c1 = math.sin(psi), math.cos(psi)
     a1, b1, g1, u1, v1, w1 = _stage(kin, model, vx, vy, wz, s1, c1, d0, f0, p)
     vx2 = vx + half * a1
@@ -97,11 +104,35 @@ def _rk4(kin, model, vx, vy, wz, x, y, psi, k, h, p, c, cs, d0, f0):
     ny = y + sixth * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
     npsi = psi + sixth * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
     least_vx = min(vx2, vx3, vx4, nvx)
-    return nvx, nvy, nwz, nx, ny, npsi, least_vx, d_end, f_end
+    return nvx, nvy, nwz, nx, ny, npsi, least_vx
 
 
 @njit(cache=True, inline="always")
-def _log_row(out, row, t, vx, vy, wz, x, y, psi, d, f):
+def _actuate(d, f, p):
+    """The steering and force the vehicle's actuators give for a command: within its limits."""
+    d = min(max(d, -p[MAX_STEER]), p[MAX_STEER])
+    return d, min(max(f, -p[MAX_BRAKE]), p[MAX_FORCE])
+
+
+@njit(cache=True, inline="always")
+def _ramp(d0, d_end, h, p):
+    """(steering at the step's middle, at its end) from d0 toward the command d_end at no more
+    than the steering rate limit: the steering angle is then a state, a ramp each step."""
+    step = p[MAX_STEER_RATE] * h
+    d1 = d0 + min(max(d_end - d0, -step), step)
+    return 0.5 * (d0 + d1), d1
+
+
+@njit(cache=True, inline="always")
+def _log_row(out, row, t, model, vx, vy, wz, x, y, psi, d, f, p, kin):
+    if kin:
+        use, sliding, ay = 0.0, False, vx * wz  # the kinematic model's tyres do not slip
+    else:
+        use, sliding = tyre_use(model, vx, vy, wz, d, f, p)
+        ay = dynamic(model, vx, vy, wz, d, f, p)[1] + vx * wz
+    out[row, AY] = ay
+    out[row, TYRE_USE] = use
+    out[row, SLIDING] = 1.0 if sliding else 0.0
     out[row, T] = t
     out[row, VX] = vx
     out[row, VY] = vy
@@ -115,7 +146,8 @@ def _log_row(out, row, t, vx, vy, wz, x, y, psi, d, f):
 
 @njit(cache=True, inline="always")
 def _params(a):
-    return a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9]
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
+            a[13], a[14], a[15], a[16], a[17], a[18], a[19])
 
 
 @njit(cache=True)
@@ -126,30 +158,53 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
 
     ``c`` is the run's control record and ``cs`` its control state (updated in place, kept by
     the caller between calls); the controller is updated at every step its rate falls on, from
-    the state there, and reads its errors from ``path`` (a path table).
+    the state there, and reads its errors from ``path`` (a path table). The vehicle's actuator
+    limits (in ``params``) bound whatever the controller commands.
     A step starting below min_speed, or one whose stages would fall below half of it, is taken
     by the kinematic model (DESIGN §3.5): no stage ever divides by a vanishing vx.
-    Returns (next free row, first global step taken kinematically or -1).
+    A step whose velocities blow up ends the run there (the state stays the last sound one).
+    Returns (next free row, first global step taken kinematically or -1, the step that
+    diverged or -1).
     """
     p = _params(params)
     vx, vy, wz, x, y, psi = state[0], state[1], state[2], state[3], state[4], state[5]
-    first_kinematic = -1
+    first_kinematic = diverged = -1
     vx_floor = 0.5 * min_speed
+    limited = (p[MAX_STEER] < math.inf or p[MAX_FORCE] < math.inf or p[MAX_BRAKE] < math.inf
+               or p[MAX_STEER_RATE] < math.inf)
+    rate_limited = p[MAX_STEER_RATE] < math.inf
     if k0 >= cs[NEXT_K]:
         update(k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
     d, f = inputs(k0 * h, c, cs)
+    if limited:
+        d, f = _actuate(d, f, p)
+        if rate_limited:
+            d = cs[D_ACT]
     # Steps left until the next log row: a countdown, not a modulo each step.
     until_log = steps_per_log - k0 % steps_per_log
     for k in range(k0, k0 + n):
+        d_half, f_half = inputs((k + 0.5) * h, c, cs)
+        d_end, f_end = inputs((k + 1) * h, c, cs)
+        if limited:
+            d_half, f_half = _actuate(d_half, f_half, p)
+            d_end, f_end = _actuate(d_end, f_end, p)
+            if rate_limited:
+                d_half, d_end = _ramp(d, d_end, h, p)
         ok = False
         if vx >= min_speed:
-            nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(False, model, vx, vy, wz, x, y,
-                                                                 psi, k, h, p, c, cs, d, f)
-            ok = least_vx >= vx_floor and math.isfinite(nvx + nvy + nwz + nx + ny + npsi)
-        if not ok:
-            nvx, nvy, nwz, nx, ny, npsi, least_vx, nd, nf = _rk4(True, model, vx, vy, wz, x, y,
-                                                                 psi, k, h, p, c, cs, d, f)
-            _, nvy, nwz = kinematic(nvx, nd, nf, p)
+            nvx, nvy, nwz, nx, ny, npsi, least_vx = _rk4(False, model, vx, vy, wz, x, y, psi, h,
+                                                         p, d, f, d_half, f_half, d_end, f_end)
+            sound = (abs(nvx) < _BLOWUP_MPS and abs(nvy) < _BLOWUP_MPS
+                     and abs(nwz) < _BLOWUP_RAD_S and math.isfinite(nx + ny + npsi))
+            if least_vx >= vx_floor and not sound:
+                diverged = k
+                break
+            ok = least_vx >= vx_floor
+        kin = not ok
+        if kin:
+            nvx, nvy, nwz, nx, ny, npsi, least_vx = _rk4(True, model, vx, vy, wz, x, y, psi, h,
+                                                         p, d, f, d_half, f_half, d_end, f_end)
+            _, nvy, nwz = kinematic(nvx, d_end, f_end, p)
             if first_kinematic < 0:
                 first_kinematic = k
         vx, vy, wz = _flush(nvx), _flush(nvy), _flush(nwz)
@@ -157,44 +212,56 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
         if k + 1 >= cs[NEXT_K]:
             # An update at the step's end, from the state there: the log shows its inputs.
             update(k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
-            nd, nf = inputs((k + 1) * h, c, cs)
-        d, f = nd, nf
+            command, f_end = inputs((k + 1) * h, c, cs)
+            if limited:
+                command, f_end = _actuate(command, f_end, p)
+            if not rate_limited:
+                d_end = command  # a rate-limited steering goes on from where it is
+        d, f = d_end, f_end
         until_log -= 1
         if until_log == 0:
-            _log_row(out, row, (k + 1) * h, vx, vy, wz, x, y, psi, d, f)
+            _log_row(out, row, (k + 1) * h, model, vx, vy, wz, x, y, psi, d, f, p, kin)
             row += 1
             until_log = steps_per_log
     state[0], state[1], state[2], state[3], state[4], state[5] = vx, vy, wz, x, y, psi
-    return row, first_kinematic
+    cs[D_ACT] = d
+    return row, first_kinematic, diverged
 
 
 @njit(cache=True)
-def log_state(state, k, h, params, c, cs, path, out, row):
+def log_state(state, k, h, model, params, c, cs, path, min_speed, out, row):
     """Write the log row of ``state`` at global step k (t = k·h), after the controller's update
-    if one falls on k (the start of a run)."""
+    if one falls on k (the start of a run). A rate-limited steering starts at 0, as the car
+    drove straight before the impact."""
+    p = _params(params)
     if k >= cs[NEXT_K]:
-        update(k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5],
-               _params(params), path)
+        update(k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5], p, path)
     d, f = inputs(k * h, c, cs)
-    _log_row(out, row, k * h, state[0], state[1], state[2], state[3], state[4], state[5], d, f)
+    d, f = _actuate(d, f, p)
+    if p[MAX_STEER_RATE] < math.inf:
+        d = cs[D_ACT]
+    kin = not state[0] >= min_speed
+    _log_row(out, row, k * h, model, state[0], state[1], state[2], state[3], state[4], state[5],
+             d, f, p, kin)
 
 
 @njit(cache=True, parallel=True, nogil=True)
 def integrate_batch(states, n, h, models, params, controls, cstates, path, min_speed,
-                    steps_per_log, out, first_kinematic):
+                    steps_per_log, out, first_kinematic, diverged):
     """Integrate N independent runs from t = 0 for n steps each, in parallel; without the GIL,
     so a caller's other thread can measure the last chunk meanwhile. Every run steers along the
     same path table.
 
     states (N, 6) and cstates (N, N_CSTATE) are advanced in place; out (N, n // steps_per_log
     + 1, N_LOG) receives each run's log from t = 0; first_kinematic (N,) the first step taken
-    kinematically, or -1.
+    kinematically, or -1; diverged (N,) the step that diverged, or -1 (the log ends before it).
     """
     for r in prange(states.shape[0]):
-        log_state(states[r], 0, h, params[r], controls[r], cstates[r], path, out[r], 0)
-        _, first_kinematic[r] = run_steps(states[r], 0, n, h, models[r], params[r], controls[r],
-                                          cstates[r], path, min_speed[r], steps_per_log, out[r],
-                                          1)
+        log_state(states[r], 0, h, models[r], params[r], controls[r], cstates[r], path,
+                  min_speed[r], out[r], 0)
+        _, first_kinematic[r], diverged[r] = run_steps(
+            states[r], 0, n, h, models[r], params[r], controls[r], cstates[r], path,
+            min_speed[r], steps_per_log, out[r], 1)
 
 
 def new_log(n_rows: int) -> np.ndarray:

@@ -27,17 +27,19 @@ class Thresholds:
 # Columns of the kernel's output, one row a run.
 _OUT = ("recovered", "time_to_recovery_s", "peak_lateral_deviation_m", "final_lateral_error_m",
         "final_heading_error_rad", "peak_yaw_rate_rad_s", "peak_sideslip_rad", "min_speed_mps",
-        "max_steer_rad", "max_steer_rate_rad_s", "max_tractive_force_n")
+        "max_steer_rad", "max_steer_rate_rad_s", "max_tractive_force_n",
+        "peak_lateral_accel_mps2", "peak_tyre_utilization", "saturated_s")
 
 
 @njit(cache=True, nogil=True)
-def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, e_wz, lateral_m, heading_rad,
-             yaw_rad_s, hold_s, out):
+def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, e_wz, ay, use, sliding, lateral_m,
+             heading_rad, yaw_rad_s, hold_s, out):
     """All metrics of each run (a row of the 2-D inputs) in one pass over its samples."""
     n_runs, n = t.shape
     for r in range(n_runs):
         last_outside = -1
-        peak_ey = peak_wz = max_steer = max_rate = max_force = 0.0
+        peak_ey = peak_wz = max_steer = max_rate = max_force = peak_ay = peak_use = 0.0
+        saturated = 0.0
         min_speed = math.inf
         # Forward (vx > 0), |atan2(vy, vx)| grows with |vy|/vx: one arctan at the peak ratio.
         peak_ratio, k_ratio, peak_back = -1.0, -1, 0.0
@@ -57,9 +59,13 @@ def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, e_wz, lateral_m, heading_r
             min_speed = min(min_speed, math.hypot(u, v))
             max_steer = max(max_steer, abs(steer[r, k]))
             max_force = max(max_force, abs(force[r, k]))
+            peak_ay = max(peak_ay, abs(ay[r, k]))
+            peak_use = max(peak_use, use[r, k])
             if k > 0:
                 rate = abs((steer[r, k] - steer[r, k - 1]) / (t[r, k] - t[r, k - 1]))
                 max_rate = max(max_rate, rate)
+                if sliding[r, k - 1] != 0.0:
+                    saturated += t[r, k] - t[r, k - 1]
         peak_forward = (math.atan2(abs(vy[r, k_ratio]), vx[r, k_ratio]) if k_ratio >= 0
                         else 0.0)
         first_inside = last_outside + 1
@@ -76,12 +82,18 @@ def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, e_wz, lateral_m, heading_r
         out[r, 8] = max_steer
         out[r, 9] = max_rate
         out[r, 10] = max_force
+        out[r, 11] = peak_ay
+        out[r, 12] = peak_use
+        out[r, 13] = saturated
 
 
 def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarray,
                      steer: np.ndarray, force: np.ndarray, lateral_error: np.ndarray,
                      heading_error: np.ndarray, thresholds: Thresholds,
-                     yaw_rate_error: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                     yaw_rate_error: np.ndarray | None = None,
+                     lateral_accel: np.ndarray | None = None,
+                     tyre_use: np.ndarray | None = None,
+                     sliding: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The §4 ego metrics, each an array over the leading axes (a 0-d array for one run).
 
     Peaks are taken over the logged samples; the steering rate is the finite difference of
@@ -90,13 +102,17 @@ def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarr
     default) stay inside their thresholds to the end of the run, with at least ``hold_s``
     left; NaN where a run did not recover (the writers turn it into a null). In a bend a car
     on its path turns at the path's rate: only what it turns beyond that is a yaw-rate error.
+    The tyres' figures (the kernel's log columns) are 0 where they are not given; the time an
+    axle slides is counted a log interval at each sample that slides.
     """
     lead = np.shape(t)[:-1]
     n = np.shape(t)[-1]
     e_wz = wz if yaw_rate_error is None else yaw_rate_error
+    zeros = np.zeros(np.shape(t))
+    tyres = [zeros if a is None else a for a in (lateral_accel, tyre_use, sliding)]
     # Views, not copies: a batch's columns are strided slices of the kernel's log.
     rows = [np.asarray(a, dtype=np.float64).reshape(-1, n)
-            for a in (t, vx, vy, wz, steer, force, lateral_error, heading_error, e_wz)]
+            for a in (t, vx, vy, wz, steer, force, lateral_error, heading_error, e_wz, *tyres)]
     out = np.empty((rows[0].shape[0], len(_OUT)))
     _measure(*rows, thresholds.lateral_error_m, math.radians(thresholds.heading_error_deg),
              thresholds.yaw_rate_rad_s, thresholds.hold_s, out)

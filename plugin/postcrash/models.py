@@ -14,11 +14,37 @@ import math
 
 from numba import njit
 
-from postcrash.vehicle import C_AF, C_AR, IZ, K_D, LF, LR, MU0, MU1, G, M
+from postcrash.vehicle import (
+    C_AF,
+    C_AR,
+    FRICTION,
+    IZ,
+    K_D,
+    LF,
+    LR,
+    MU0,
+    MU1,
+    TYRE_C,
+    TYRE_D,
+    TYRE_E,
+    TYRE_K,
+    TYRE_X_PEAK,
+    G,
+    M,
+)
 
 GENERALIZED = 0
 REFERENCE_3DOF = 1
 MODEL_IDS = {"generalized": GENERALIZED, "reference_3dof": REFERENCE_3DOF}
+LINEAR, FIALA, PACEJKA = range(3)
+TYRE_IDS = {"linear": LINEAR, "fiala": FIALA, "pacejka": PACEJKA}
+_BODIES = len(MODEL_IDS)
+
+
+def model_id(name: str, tyres: str = "linear") -> int:
+    """The kernels' model number: the body model and its tyres (linear: the paper's models,
+    the numbers of MODEL_IDS)."""
+    return MODEL_IDS[name] + _BODIES * TYRE_IDS[tyres]
 
 
 @njit(cache=True, inline="always")
@@ -95,10 +121,110 @@ def planar(vx, vy, wz, sin_psi, cos_psi):
 
 
 @njit(cache=True, inline="always")
+def fiala(z, c, fz, mu, f):
+    """Fiala's brush tyre on one axle with a friction circle (DESIGN §3.6): (Fx, Fy, share of
+    the circle used, sliding). z is the slip (tan α), c the axle's cornering stiffness, f the
+    tractive force asked of the axle."""
+    limit = mu * fz
+    fx = min(max(f, -limit), limit)
+    peak = math.sqrt(max(limit * limit - fx * fx, 0.0))
+    if 3.0 * peak > c * abs(z):  # |z| < z_sl = 3·Fpeak/C
+        fy = -c * z + c * c * abs(z) * z / (3.0 * peak) - c * c * c * z * z * z / (27.0 * peak
+                                                                                    * peak)
+        sliding = False
+    else:
+        fy = -peak if z > 0.0 else peak
+        sliding = True
+    return fx, fy, math.hypot(fx, fy) / limit if limit > 0.0 else 1.0, sliding
+
+
+@njit(cache=True, inline="always")
+def pacejka(alpha, fz, mu, f, p):
+    """CommonRoad's lateral Magic Formula (``tire_model.formula_lateral``, camber 0) on one axle,
+    its peak D scaled by the friction and shared with the tractive force by a friction circle
+    (the cornering stiffness K_y = K·Fz kept): (Fx, Fy, share of the circle used, sliding)."""
+    limit = p[TYRE_D] * mu * fz
+    fx = min(max(f, -limit), limit)
+    d_y = math.sqrt(max(limit * limit - fx * fx, 0.0))
+    if d_y <= 0.0:
+        return fx, 0.0, 1.0, True
+    b_y = p[TYRE_K] * fz / (p[TYRE_C] * d_y)
+    x = b_y * alpha
+    fy = d_y * math.sin(p[TYRE_C] * math.atan(x - p[TYRE_E] * (x - math.atan(x))))
+    return fx, fy, math.hypot(fx, fy) / limit, abs(x) >= p[TYRE_X_PEAK]
+
+
+@njit(cache=True, inline="always")
+def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
+    """Each axle's (Fx, Fy), the larger share of an axle's friction circle used, and whether
+    an axle slides, for saturating tyres; static loads Fz = m·g·l_other/L."""
+    lf, lr = p[LF], p[LR]
+    wheelbase = lf + lr
+    weight = p[M] * p[G]
+    fzf, fzr = weight * lr / wheelbase, weight * lf / wheelbase
+    mu = p[FRICTION]
+    if reference:
+        alpha_f = math.atan2(vy + lf * wz, vx) - d
+        alpha_r = math.atan2(vy - lr * wz, vx)
+    else:
+        alpha_f = (vy + lf * wz) / vx - d
+        alpha_r = (vy - lr * wz) / vx
+    if tyres == FIALA:
+        # The 3DOF model's slip angle enters Fiala's brush as z = tan α (DESIGN §3.6).
+        zf = math.tan(alpha_f) if reference else alpha_f
+        zr = math.tan(alpha_r) if reference else alpha_r
+        fxf, fyf, uf, sf = fiala(zf, 2.0 * p[C_AF], fzf, mu, f)
+        fxr, fyr, ur, sr = fiala(zr, 2.0 * p[C_AR], fzr, mu, f)
+    else:
+        fxf, fyf, uf, sf = pacejka(alpha_f, fzf, mu, f, p)
+        fxr, fyr, ur, sr = pacejka(alpha_r, fzr, mu, f, p)
+    return fxf, fyf, fxr, fyr, max(uf, ur), sf or sr
+
+
+@njit(cache=True, inline="always")
+def balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p):
+    """The single-track balance with axle forces (DESIGN §3.6): the generalized model's, with
+    its rolling resistance, or the 3DOF model's (§3.3), without."""
+    m, iz, lf, lr = p[M], p[IZ], p[LF], p[LR]
+    sd, cd = sin_cos(d)
+    rolling = 0.0 if reference else m * (p[MU0] + p[MU1] * vx * vx) * p[G]
+    dvx = (fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * vx) / m + wz * vy
+    dvy = (fxf * sd + fyf * cd + fyr - rolling * sd) / m - wz * vx
+    dwz = (lf * fyf * cd - lr * fyr + lf * fxf * sd - rolling * lf * sd) / iz
+    return dvx, dvy, dwz
+
+
+@njit(cache=True, inline="always")
 def dynamic(model, vx, vy, wz, d, f, p):
+    """(vx', vy', wz') of kernel model number ``model`` (``model_id``)."""
     if model == GENERALIZED:
         return generalized(vx, vy, wz, d, f, p)
-    return reference_3dof(vx, vy, wz, d, f, p)
+    if model == REFERENCE_3DOF:
+        return reference_3dof(vx, vy, wz, d, f, p)
+    reference = model % _BODIES == REFERENCE_3DOF
+    fxf, fyf, fxr, fyr, _, _ = axle_forces(model // _BODIES, reference, vx, vy, wz, d, f, p)
+    return balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p)
+
+
+@njit(cache=True, inline="always")
+def tyre_use(model, vx, vy, wz, d, f, p):
+    """(the larger share of an axle's friction circle used, whether an axle slides). Linear
+    tyres know no friction: their share is what the friction would have to give (the paper's
+    Case 1 asks for many times it)."""
+    if model < _BODIES:
+        lf, lr = p[LF], p[LR]
+        wheelbase = lf + lr
+        weight = p[M] * p[G]
+        if model == REFERENCE_3DOF:
+            zf, zr = math.atan2(vy + lf * wz, vx) - d, math.atan2(vy - lr * wz, vx)
+        else:
+            zf, zr = (vy + lf * wz) / vx - d, (vy - lr * wz) / vx
+        uf = math.hypot(f, 2.0 * p[C_AF] * zf) / (p[FRICTION] * weight * lr / wheelbase)
+        ur = math.hypot(f, 2.0 * p[C_AR] * zr) / (p[FRICTION] * weight * lf / wheelbase)
+        return max(uf, ur), False
+    _, _, _, _, use, sliding = axle_forces(model // _BODIES, model % _BODIES == REFERENCE_3DOF,
+                                           vx, vy, wz, d, f, p)
+    return use, sliding
 
 
 @njit(cache=True)

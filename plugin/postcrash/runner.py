@@ -45,7 +45,7 @@ def resolve_control(scenario: Scenario, start: EgoState) -> ControlSpec:
     return resolve(scenario.control.spec(), vehicle=scenario.vehicle.params(),
                    model=scenario.model.name, start=start, reference=ReferencePath.straight(),
                    duration=scenario.duration, thresholds=scenario.metrics.thresholds(),
-                   min_speed=scenario.model.min_speed)[0]
+                   min_speed=scenario.model.min_speed, tyres=scenario.model.tyres)[0]
 
 
 def model_takeover(scenario: Scenario) -> Takeover:
@@ -56,7 +56,8 @@ def model_takeover(scenario: Scenario) -> Takeover:
         start=model_start(scenario),
         substep=scenario.substep, log_interval=scenario.log_interval,
         duration=scenario.duration, reference=ReferencePath.straight(),
-        thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed)
+        thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed,
+        tyres=scenario.model.tyres)
 
 
 def _columns(takeover: Takeover) -> dict[str, np.ndarray]:

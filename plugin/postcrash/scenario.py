@@ -6,6 +6,7 @@ Validation happens here, once, at the edge; everything past ``load_scenario`` tr
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 import typing
@@ -49,6 +50,11 @@ class VehicleSection(_Section):
     g: Positive | None = None
     k_d: NonNegative | None = None
     mass_scale: Positive = 1.0  # the mass (preset or m) times this: load variations
+    friction: Positive | None = None  # tyre-road friction coefficient (preset: 1.0)
+    max_steer_rad: Positive | None = None  # actuator limits; the paper's vehicle has none
+    max_steer_rate_rad_s: Positive | None = None
+    max_force_n: Positive | None = None  # N, tractive force F_xt
+    max_brake_n: Positive | None = None  # N, braking force -F_xt
 
     @model_validator(mode="after")
     def _known_preset(self) -> VehicleSection:
@@ -66,6 +72,7 @@ class VehicleSection(_Section):
 
 class ModelSection(_Section):
     name: Literal["generalized", "reference_3dof"] = "generalized"
+    tyres: Literal["linear", "fiala", "pacejka"] = "linear"  # linear: the paper's (DESIGN §3.6)
     min_speed: Positive = 1.0  # m/s; below it the kinematic model takes over (DESIGN §3.5)
 
 
@@ -237,6 +244,13 @@ class Scenario(_Section):
         if not _whole(self.duration, self.log_interval):
             raise ValueError(f"duration|{self.duration}|a whole number of log intervals "
                              f"({self.log_interval} s)")
+        log_bytes = (self.duration / self.log_interval + 1.0) * _LOG_BYTES_A_ROW
+        if log_bytes > _MEMORY_SHARE * _physical_memory():
+            raise ValueError(f"duration|{self.duration}|a run whose log fits in memory: "
+                             f"{self.duration / self.log_interval:.3g} rows of "
+                             f"{self.log_interval} s take {log_bytes / 2**30:.3g} GiB, this "
+                             f"machine has {_physical_memory() / 2**30:.3g} GiB (a shorter "
+                             "duration or a longer log_interval)")
         if not _whole(1.0 / self.control.rate_hz, self.substep):
             raise ValueError(f"control.rate_hz|{self.control.rate_hz}|an update period "
                              f"(1 / rate_hz) of a whole number of substeps ({self.substep} s)")
@@ -285,6 +299,15 @@ class Scenario(_Section):
             if event.enabled and event.vehicle in seen:
                 raise ValueError(f"{key}.vehicle|{event.vehicle!r}|one impact per vehicle")
             seen.add(event.vehicle)
+
+
+# A run's log and the trajectory and metrics made from it: about 30 float64 columns a row.
+_LOG_BYTES_A_ROW = 30 * 8
+_MEMORY_SHARE = 0.5
+
+
+def _physical_memory() -> float:
+    return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
 
 
 def _whole_or_zero(interval: float, step: float) -> bool:

@@ -12,17 +12,35 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from postcrash import integrate
+from postcrash import integrate, models
 from postcrash.control import ControlSpec, RecoveryLaw, pack
 from postcrash.control import layout as L
 from postcrash.metrics import Thresholds, as_record, recovery_metrics
-from postcrash.models import MODEL_IDS
 from postcrash.path import ReferencePath
 from postcrash.vehicle import VehicleParams
 
 DEFAULT_THRESHOLDS = Thresholds()
 STATUS_OK = "ok"
 STATUS_LOW_SPEED = "low_speed"  # the kinematic model took over below min_speed (DESIGN §3.5)
+STATUS_DIVERGED = "diverged"  # RK4 blew up: the sub-step is too long for this vehicle
+_RK4_STABLE = 2.78  # RK4's stability region reaches h·|λ| = 2.785 on the negative real axis
+
+
+def stable_substep(vehicle: VehicleParams, model: int, vx: float) -> float:
+    """The longest RK4 sub-step stable for the vehicle's lateral modes at speed vx (from the
+    eigenvalues of the model's Jacobian in vy, wz)."""
+    p = vehicle.as_tuple()
+    jac = np.empty((2, 2))
+    for j in range(2):
+        step = 1e-6 * max(1.0, vx)
+        plus, minus = [0.0, 0.0], [0.0, 0.0]
+        plus[j], minus[j] = step, -step
+        fp = models.dynamic(model, vx, plus[0], plus[1], 0.0, 0.0, p)
+        fm = models.dynamic(model, vx, minus[0], minus[1], 0.0, 0.0, p)
+        jac[0, j] = (fp[1] - fm[1]) / (2.0 * step)
+        jac[1, j] = (fp[2] - fm[2]) / (2.0 * step)
+    fastest = float(np.abs(np.linalg.eigvals(jac)).max())
+    return _RK4_STABLE / fastest if fastest > 0.0 else math.inf
 
 
 @dataclass(frozen=True)
@@ -48,9 +66,18 @@ def steps_in(interval: float, substep: float, what: str) -> int:
     return n
 
 
+def diverged_message(t: float, substep: float, vx: float, vehicle: VehicleParams, model: int,
+                     min_speed: float) -> str:
+    """What a diverged run says: where, and the sub-step the vehicle needs there."""
+    needed = stable_substep(vehicle, model, max(vx, min_speed))
+    return (f"RK4 diverged at t = {t:.4g} s (vx = {vx:.3g} m/s): at substep = {substep:g} s "
+            f"the vehicle's fastest lateral mode is unstable; it needs a substep below "
+            f"{needed:.3g} s")
+
+
 def resolve(control: ControlSpec, *, vehicle: VehicleParams, model: str, start: EgoState,
             reference: ReferencePath, duration: float, thresholds: Thresholds,
-            min_speed: float) -> tuple[ControlSpec, object]:
+            min_speed: float, tyres: str = "linear") -> tuple[ControlSpec, object]:
     """(the controller to run, its tuning or None): "tuned" is tuned here, for the impact's
     state, on ``design_model`` where one is given (the paper's test of a law on another model),
     in the path's frame (the straight path Y = 0 from the errors at the impact)."""
@@ -61,7 +88,7 @@ def resolve(control: ControlSpec, *, vehicle: VehicleParams, model: str, start: 
     e_y, e_psi = reference.errors(start.x, start.y, start.psi)
     local = EgoState(start.vx, start.vy, start.wz, 0.0, float(e_y), float(e_psi))
     tuning = tune(control, vehicle=vehicle, model=control.design_model or model, start=local,
-                  duration=duration, thresholds=thresholds, min_speed=min_speed)
+                  duration=duration, thresholds=thresholds, min_speed=min_speed, tyres=tyres)
     return tuning.spec, tuning
 
 
@@ -70,19 +97,22 @@ class Takeover:
                  control: ControlSpec | None = None, start: EgoState, substep: float,
                  log_interval: float, duration: float, reference: ReferencePath,
                  thresholds: Thresholds = DEFAULT_THRESHOLDS, min_speed: float = 1.0,
-                 law: RecoveryLaw | None = None) -> None:
+                 law: RecoveryLaw | None = None, tyres: str = "linear") -> None:
         """``control`` is the controller; ``law`` (the paper's law alone) is short for
-        ``ControlSpec(kind=law.kind, law=law)``. "tuned" is tuned here, for ``start``."""
+        ``ControlSpec(kind=law.kind, law=law)``. "tuned" is tuned here, for ``start``.
+        ``tyres``: "linear" (the paper's models), "fiala" or "pacejka" (DESIGN §3.6)."""
         if control is None:
             control = ControlSpec(kind=law.kind, law=law)
         control, self.tuning = resolve(control, vehicle=vehicle, model=model, start=start,
                                        reference=reference, duration=duration,
-                                       thresholds=thresholds, min_speed=min_speed)
+                                       thresholds=thresholds, min_speed=min_speed,
+                                       tyres=tyres)
         self.control = control
-        self._model = MODEL_IDS[model]
+        self.vehicle = vehicle
+        self._model = models.model_id(model, tyres)
         self._params = vehicle.as_array()
         self._control, self._cstate = pack(control, vehicle=vehicle, model=model, vx0=start.vx,
-                                           substep=substep, path=reference)
+                                           substep=substep, path=reference, tyres=tyres)
         self._path = reference.table()
         self.start = start
         self._state = start.as_array()
@@ -94,9 +124,11 @@ class Takeover:
         self.duration = duration
         self._k = 0
         self._first_kinematic = -1
+        self._diverged = -1
+        self.message: str | None = None
         self._log = integrate.new_log(round(duration / log_interval) + 1)
-        integrate.log_state(self._state, 0, self._h, self._params, self._control, self._cstate,
-                            self._path, self._log, 0)
+        integrate.log_state(self._state, 0, self._h, self._model, self._params, self._control,
+                            self._cstate, self._path, self._min_speed, self._log, 0)
         self._rows = 1
 
     @property
@@ -126,12 +158,19 @@ class Takeover:
     def advance(self, host_dt: float) -> EgoState:
         """Integrate one host step and return the state at its end."""
         n = steps_in(host_dt, self._h, "the host step")
+        if self._diverged >= 0:
+            self._k += n  # the run ended at the divergence: the vehicle stays where it was
+            return self.state
         self._grow_log(self._rows + n // self._steps_per_log + 1)
-        self._rows, first_kinematic = integrate.run_steps(
+        self._rows, first_kinematic, diverged = integrate.run_steps(
             self._state, self._k, n, self._h, self._model, self._params, self._control,
             self._cstate, self._path, self._min_speed, self._steps_per_log, self._log, self._rows)
         if self._first_kinematic < 0 and first_kinematic >= 0:
             self._first_kinematic = first_kinematic
+        if diverged >= 0:
+            self._diverged = diverged
+            self.message = diverged_message(diverged * self._h, self._h, float(self._state[0]),
+                                            self.vehicle, self._model, self._min_speed)
         self._k += n
         return self.state
 
@@ -142,7 +181,13 @@ class Takeover:
             self._log = grown
 
     @property
+    def diverged(self) -> bool:
+        return self._diverged >= 0
+
+    @property
     def status(self) -> str:
+        if self._diverged >= 0:
+            return STATUS_DIVERGED
         return STATUS_LOW_SPEED if self._first_kinematic >= 0 else STATUS_OK
 
     @property
@@ -163,7 +208,11 @@ class Takeover:
                                               tr["wz"])
         record = as_record(recovery_metrics(
             tr["t"], tr["vx"], tr["vy"], tr["wz"], tr["steer"], tr["force"],
-            tr["lateral_error"], tr["heading_error"], self._thresholds, e_wz))
+            tr["lateral_error"], tr["heading_error"], self._thresholds, e_wz,
+            tr["lateral_accel"], tr["tyre_use"], tr["sliding"]))
         record["status"] = self.status
         record["kinematic_from_s"] = self.kinematic_from_s
+        if self.diverged:
+            record["recovered"], record["time_to_recovery_s"] = False, None
+            record["message"] = self.message
         return record

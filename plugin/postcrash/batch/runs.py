@@ -22,11 +22,17 @@ from postcrash import integrate
 from postcrash.control import N_CONTROL, N_CSTATE, pack
 from postcrash.errors import InputError
 from postcrash.metrics import Thresholds, recovery_metrics
-from postcrash.models import MODEL_IDS
+from postcrash.models import model_id
 from postcrash.path import ReferencePath
 from postcrash.runner import model_start, resolve_control, run_scenario, write_run
 from postcrash.scenario import Scenario, validate
-from postcrash.takeover import STATUS_LOW_SPEED, STATUS_OK, steps_in
+from postcrash.takeover import (
+    STATUS_DIVERGED,
+    STATUS_LOW_SPEED,
+    STATUS_OK,
+    diverged_message,
+    steps_in,
+)
 from postcrash.vehicle import N_PARAMS
 
 STATUS_ERROR = "error"
@@ -90,8 +96,10 @@ class Group:
     thresholds: Thresholds
     runs: list[Item]
     arrays: tuple
+    scenarios: list[Scenario]
     out: np.ndarray | None = None
     first_kinematic: np.ndarray | None = None
+    diverged: np.ndarray | None = None
 
 
 @dataclass
@@ -142,12 +150,13 @@ def _layout(group, h: float, duration: float, log_interval: float, thresholds) -
         params[i] = vehicle.as_array()
         spec = resolve_control(scenario, start)
         controls[i], cstates[i] = pack(spec, vehicle=vehicle, model=scenario.model.name,
-                                       vx0=start.vx, substep=h, path=path)
-        models[i] = MODEL_IDS[scenario.model.name]
+                                       vx0=start.vx, substep=h, path=path,
+                                       tyres=scenario.model.tyres)
+        models[i] = model_id(scenario.model.name, scenario.model.tyres)
         min_speed[i] = scenario.model.min_speed
     return Group(h, thresholds, [item for item, _ in group],
                  (states, steps, h, models, params, controls, cstates, path.table(), min_speed,
-                  per_log))
+                  per_log), [scenario for _, scenario in group])
 
 
 def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
@@ -160,25 +169,51 @@ def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
         states, steps, h, models, params, controls, cstates, path, min_speed, per_log = g.arrays
         g.out = np.empty((len(states), steps // per_log + 1, integrate.N_LOG))
         g.first_kinematic = np.empty(len(states), dtype=np.int64)
+        g.diverged = np.empty(len(states), dtype=np.int64)
         integrate.integrate_batch(states, steps, h, models, params, controls, cstates, path,
-                                  min_speed, per_log, g.out, g.first_kinematic)
+                                  min_speed, per_log, g.out, g.first_kinematic, g.diverged)
     return chunk
+
+
+def _diverged(g: Group) -> dict[int, str]:
+    """The runs of a group that diverged, with their messages. Their logs end at the
+    divergence: the rows after it hold the last sound state (as a Takeover's vehicle stays
+    where it was), not sliding, so the measures see the run up to its end."""
+    messages = {}
+    states, _, h, _, params, _, _, _, min_speed, per_log = g.arrays
+    for r in np.flatnonzero(g.diverged >= 0).tolist():
+        k = int(g.diverged[r])
+        last = k // per_log  # the last row logged
+        g.out[r, last + 1:, 1:] = g.out[r, last, 1:]
+        g.out[r, last + 1:, integrate.SLIDING] = 0.0
+        scenario = g.scenarios[r]
+        messages[r] = diverged_message(k * h, h, float(g.out[r, last, integrate.VX]),
+                                       scenario.vehicle.params(),
+                                       model_id(scenario.model.name, scenario.model.tyres),
+                                       float(min_speed[r]))
+    return messages
 
 
 def finish_chunk(chunk: Chunk) -> list[dict]:
     """Metrics and rows from the kernel's logs, as a single run measures itself."""
     rows = list(chunk.errors)
     for g in chunk.groups:
+        messages = _diverged(g)
         col = {name: g.out[:, :, i] for i, name in enumerate(integrate.LOG_NAMES)}
         e_y, e_psi = ReferencePath.straight().errors(col["x"], col["y"], col["psi"])
         metrics = recovery_metrics(col["t"], col["vx"], col["vy"], col["wz"], col["steer"],
-                                   col["force"], e_y, e_psi, g.thresholds)
+                                   col["force"], e_y, e_psi, g.thresholds, None,
+                                   col["lateral_accel"], col["tyre_use"], col["sliding"])
         # No recovery is NaN in the arrays and null in the rows.
         ttr = metrics["time_to_recovery_s"]
         columns = {key: values.tolist() for key, values in metrics.items()}
         columns["time_to_recovery_s"] = [None if math.isnan(v) else v for v in ttr.tolist()]
         low = g.first_kinematic >= 0
         columns["status"] = np.where(low, STATUS_LOW_SPEED, STATUS_OK).tolist()
+        columns["message"] = [None] * len(g.runs)
+        for r, message in messages.items():
+            columns["status"][r], columns["message"][r] = STATUS_DIVERGED, message
+            columns["recovered"][r], columns["time_to_recovery_s"][r] = False, None
         columns["kinematic_from_s"] = [float(k * g.h) if k >= 0 else None
                                        for k in g.first_kinematic.tolist()]
         columns["index"] = [index for index, _, _, _ in g.runs]

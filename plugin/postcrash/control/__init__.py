@@ -9,6 +9,7 @@ law's parameters for an impact. ``kernel`` dispatches to them inside the RK4 ker
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -28,7 +29,7 @@ from postcrash.control.layout import (
     N_CSTATE,
     NONE,
 )
-from postcrash.models import MODEL_IDS
+from postcrash.models import model_id
 from postcrash.path import ReferencePath
 from postcrash.vehicle import VehicleParams
 
@@ -67,15 +68,18 @@ def update_steps(rate_hz: float, substep: float) -> int:
 
 
 def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
-         substep: float, path: ReferencePath) -> tuple[np.ndarray, np.ndarray]:
-    """(control record, initial control state) of a run that starts at speed vx0 on ``path``.
-    "tuned" must have been resolved into its law ("heuristic") before."""
+         substep: float, path: ReferencePath,
+         tyres: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    """(control record, initial control state) of a run that starts at speed vx0 on ``path``
+    with ``tyres``. "tuned" must have been resolved into its law ("heuristic") before."""
     kind = "heuristic" if spec.kind == "tuned" else spec.kind
     c = spec.law.with_overrides(kind=kind if kind in ("none", "heuristic", "external")
                                 else "none").as_array(vehicle.k_d, vx0)
     c[L.KIND] = KIND_IDS[kind]
-    c[L.MAX_STEER] = spec.max_steer_rad * _INSIDE
-    c[L.MAX_STEER_RATE] = spec.max_steer_rate_rad_s * _INSIDE
+    # A controller plans within the vehicle's own limits too (the kernel enforces those).
+    c[L.MAX_STEER] = min(spec.max_steer_rad, vehicle.max_steer_rad or math.inf) * _INSIDE
+    c[L.MAX_STEER_RATE] = min(spec.max_steer_rate_rad_s,
+                              vehicle.max_steer_rate_rad_s or math.inf) * _INSIDE
     c[L.PREVIEW_S] = PREVIEW_S
     curved = bool(np.any(path.curvature != 0.0))
     if kind in ("feedback", "brake") or (kind == "heuristic" and spec.feedforward and curved):
@@ -84,7 +88,7 @@ def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
         # On a straight path the feedforward is zero: the paper's law, bit for bit.
         c[L.FEEDFORWARD] = 1.0 if spec.feedforward and curved else 0.0
     elif kind == "feedback":
-        design = MODEL_IDS[spec.design_model or model]
+        design = model_id(spec.design_model or model, tyres)
         feedback.block(c, design, vehicle.as_tuple(), c[L.UPDATE_STEPS] * substep)
     elif kind == "brake":
         brake.block(c, spec.brake_decel_mps2, spec.brake_until_mps)

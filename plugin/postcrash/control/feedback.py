@@ -16,6 +16,7 @@ curvature (read ahead at ``PREVIEW_S``), so there is no error left in a long ben
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -25,11 +26,27 @@ from scipy.linalg import expm, solve_discrete_are
 from postcrash import models
 from postcrash.control import layout as L
 from postcrash.track import curvature_at, project, wrap
-from postcrash.vehicle import K_D, M
+from postcrash.vehicle import (
+    C_AF,
+    C_AR,
+    FRICTION,
+    K_D,
+    LF,
+    LR,
+    TYRE_C,
+    TYRE_D,
+    TYRE_K,
+    TYRE_X_PEAK,
+    G,
+    M,
+)
 
 N_ROW = 9  # v, five gains, steady state vy, δ, e_ψ per unit curvature
 ROWS, KV = L.BLOCK, L.BLOCK + 1
-TABLE = L.BLOCK + 2
+# The tyres' envelope (inf for linear tyres, which have none): the front and rear axles' peak
+# slip, the yaw rate's bound times speed (μ·g), the errors the return to the path may act on.
+ZF_PEAK, ZR_PEAK, YAW_BOUND, EY_SAT, EPSI_SAT, K_YAW, AHEAD = range(L.BLOCK + 2, L.BLOCK + 9)
+TABLE = L.BLOCK + 9
 MAX_ROWS = (L.N_CONTROL - TABLE) // N_ROW
 SPEEDS_MPS = (1.0, 2.0, 3.0, 4.5, 6.5, 9.0, 12.5, 17.0, 23.0, 31.0, 42.0, 56.0, 75.0)
 SPEED_GAIN = 0.5  # 1/s: the speed error dies out in about 2 s
@@ -44,8 +61,10 @@ RATE_RAD_S = 0.3
 
 
 def jacobian(model: int, vx: float, p: tuple) -> np.ndarray:
-    """d(vy', wz')/d(vy, wz, δ) of the model at straight driving and the holding force."""
-    f = 0.5 * p[K_D] * vx * vx
+    """d(vy', wz')/d(vy, wz, δ) of the model at straight driving and the holding force (no
+    tractive force on saturating tyres: their friction circle would take the stiffness away
+    where the friction cannot hold the speed; at small slip they are linear anyway)."""
+    f = 0.5 * p[K_D] * vx * vx if model < len(models.MODEL_IDS) else 0.0
     base = np.array([0.0, 0.0, 0.0])
     out = np.empty((2, 3))
     for j in range(3):
@@ -93,11 +112,42 @@ def _table(model: int, p: tuple, period_s: float) -> np.ndarray:
     return np.array(rows)
 
 
+# Saturation-aware: the position errors the controller acts on are bounded, so that it asks
+# for a return to the path the friction can give, not one that drives the tyres beyond it.
+E_Y_SAT_M = 3.0
+E_PSI_SAT_RAD = 0.2
+YAW_GAIN = 0.25  # s: the front slip asked per unit yaw-rate error, times C·lf / Iz
+PREDICT_S = 0.5  # s: how far ahead the front slip is aimed while the rear slides
+
+
+def envelope(model: int, p: tuple) -> tuple[float, float]:
+    """The front and rear axles' peak slip (z, as the model's slip enters its tyre) at static
+    load and no tractive force; infinite for linear tyres."""
+    tyres = model // len(models.MODEL_IDS)
+    if tyres == models.LINEAR:
+        return math.inf, math.inf
+    lf, lr = p[LF], p[LR]
+    weight = p[M] * p[G]
+    if tyres == models.FIALA:
+        loads = (weight * lr / (lf + lr), weight * lf / (lf + lr))
+        return tuple(3.0 * p[FRICTION] * fz / (2.0 * c) for fz, c in
+                     zip(loads, (p[C_AF], p[C_AR]), strict=True))
+    alpha = p[TYRE_X_PEAK] * p[TYRE_C] * p[TYRE_D] * p[FRICTION] / abs(p[TYRE_K])
+    return alpha, alpha
+
+
 def block(c: np.ndarray, model: int, p: tuple, period_s: float) -> None:
-    """Write the gain table designed on ``model`` with the vehicle ``p`` into the record."""
+    """Write the gain table designed on ``model`` with the vehicle ``p`` into the record, and
+    the tyres' envelope."""
     table = _table(model, tuple(float(v) for v in p), float(period_s))
     c[ROWS], c[KV] = len(table), SPEED_GAIN
     c[TABLE: TABLE + table.size] = table.ravel()
+    c[ZF_PEAK], c[ZR_PEAK] = envelope(model, p)
+    saturating = math.isfinite(c[ZF_PEAK])
+    c[YAW_BOUND] = p[FRICTION] * p[G] if saturating else math.inf
+    c[EY_SAT] = E_Y_SAT_M if saturating else math.inf
+    c[EPSI_SAT] = E_PSI_SAT_RAD if saturating else math.inf
+    c[K_YAW], c[AHEAD] = YAW_GAIN, PREDICT_S
 
 
 @njit(cache=True, inline="always")
@@ -126,14 +176,37 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     speed = max(vx, 0.0)
     kappa = curvature_at(path, station + speed * c[L.PREVIEW_S])
     d_now = cs[L.D_U] + cs[L.RATE] * (t - cs[L.T_U])
+    e_y = min(max(e_y, -c[EY_SAT]), c[EY_SAT])
+    e_psi = min(max(e_psi - _row(c, speed, 8) * kappa, -c[EPSI_SAT]), c[EPSI_SAT])
+    wz_path = kappa * speed
     u = -(_row(c, speed, 1) * e_y
-          + _row(c, speed, 2) * (e_psi - _row(c, speed, 8) * kappa)
+          + _row(c, speed, 2) * e_psi
           + _row(c, speed, 3) * (vy - _row(c, speed, 6) * kappa)
-          + _row(c, speed, 4) * (wz - kappa * speed)
+          + _row(c, speed, 4) * (wz - wz_path)
           + _row(c, speed, 5) * (d_now - _row(c, speed, 7) * kappa))
     period = c[L.UPDATE_STEPS] * h
+    target = d_now + u * period
+    if c[ZF_PEAK] < math.inf and speed > 0.0:
+        # The tyres' envelope (Beal & Gerdes' stable handling envelope, on the front axle):
+        # while the rear slides or the yaw rate is beyond what the friction holds, the front
+        # axle's force damps the yaw rate; and the front slip stays within its peak, where
+        # steering more only scrubs.
+        zr = (vy - p[LR] * wz) / speed
+        # While the rear slides, the friction brakes vy at about μ·g; the steering, limited in
+        # rate, aims where the front's slip will be when it gets there, not where it is.
+        if abs(zr) > c[ZR_PEAK]:
+            decay = min(abs(vy), c[YAW_BOUND] * c[AHEAD])
+            vy_ahead = vy - decay if vy > 0.0 else vy + decay
+        else:
+            vy_ahead = vy
+        zf_kin = (vy_ahead + p[LF] * wz) / speed
+        yaw_error = wz - wz_path
+        if abs(zr) > c[ZR_PEAK] or abs(yaw_error) > c[YAW_BOUND] / speed:
+            zf = min(max(c[K_YAW] * yaw_error * speed, -c[ZF_PEAK]), c[ZF_PEAK])
+            target = zf_kin - zf
+        target = min(max(target, zf_kin - c[ZF_PEAK]), zf_kin + c[ZF_PEAK])
     limit = c[L.MAX_STEER]
-    target = min(max(d_now + u * period, -limit), limit)
+    target = min(max(target, -limit), limit)
     rate = min(max((target - d_now) / period, -c[L.MAX_STEER_RATE]), c[L.MAX_STEER_RATE])
     cs[L.D_U], cs[L.RATE], cs[L.T_U] = d_now, rate, t
     cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)

@@ -20,7 +20,7 @@ F_I = 5  # N, the holding force of the paper ("none", "heuristic", "external")
 VX_REF = 6  # m/s, the speed a closed-loop kind holds: the speed at the impact
 PREVIEW_S = 7  # s, curvature is read this far ahead at the current speed
 BLOCK = 8
-N_CONTROL = 128
+N_CONTROL = 160
 
 # The running state.
 D_U = 0  # rad, steering at the last update
@@ -32,4 +32,5 @@ D_FF = 5  # rad, feedforward steering held until the next update (heuristic)
 STEER_IN = 6  # rad, "external": the caller's steering
 FORCE_IN = 7  # N, "external": the caller's force on top of F_I
 NEXT_K = 8  # global sub-step of the next update
-N_CSTATE = 9
+D_ACT = 9  # rad, the steering the actuator gives (a state when its rate is limited)
+N_CSTATE = 10

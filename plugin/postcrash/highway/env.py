@@ -262,7 +262,8 @@ class CollisionRecoveryEnv(HighwayEnv):
             start=EgoState(vx=ego.speed, vy=c["vy0"], wz=c["wz0"], x=x, y=y, psi=psi),
             substep=self.config["substep"], log_interval=self.config["log_interval"],
             duration=self.config["recovery_duration"], reference=self.reference,
-            thresholds=self._thresholds, min_speed=self._model.min_speed)
+            thresholds=self._thresholds, min_speed=self._model.min_speed,
+            tyres=self._model.tyres)
         ego.takeover = self.takeover
         ego.color = TAKEOVER_COLOR
         self.impact_time = self.frame / self.config["simulation_frequency"]

@@ -84,7 +84,8 @@ class EgoRun:
             start=EgoState(vx=speed, vy=event.vy0, wz=event.wz0, x=x, y=y, psi=psi),
             substep=scenario.substep, log_interval=scenario.log_interval,
             duration=scenario.duration, reference=self.reference,
-            thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed)
+            thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed,
+            tyres=scenario.model.tyres)
         self.speed_mode = v.getSpeedMode(self.vid)
         self.lane_change_mode = v.getLaneChangeMode(self.vid)
         self.max_speed = v.getMaxSpeed(self.vid)
