@@ -24,52 +24,35 @@ import time
 from pathlib import Path
 
 import numba
-import numpy as np
 
-from postcrash import integrate
 from postcrash.batch import run_batch
 from postcrash.batch.experiment import load_experiment
-from postcrash.models import MODEL_IDS
-from postcrash.runner import model_start
-from postcrash.scenario import validate
+from postcrash.batch.runs import integrate_chunk, prepare_chunk
 
 REPO = Path(__file__).resolve().parent.parent
 EXPERIMENT = REPO / "scenarios" / "experiments" / "impacts_case2.toml"
 
 
 def kernel_only(experiment_path: Path, workers: int) -> tuple[float, int]:
-    """The kernel on the experiment's runs, in the batch's chunks; returns (wall s, steps)."""
+    """The kernel on the experiment's runs, in the batch's chunks (laid out as the batch lays
+    them out, before the clock starts); returns (wall s, steps)."""
     experiment = load_experiment(experiment_path)
     numba.set_num_threads(workers)
-    scenarios = [validate(experiment.scenario_data(experiment.values(r)), "bench")
-                 for r in experiment.plan()]
-    s0 = scenarios[0]
+    items = [experiment.item(r) for r in experiment.plan()]
+    s0 = experiment.base
     steps = round(s0.duration / s0.substep)
-    per_log = round(s0.log_interval / s0.substep)
     chunk = experiment.spec.chunk_size
-    arrays = []
-    for i in range(0, len(scenarios), chunk):
-        group = scenarios[i:i + chunk]
-        arrays.append((
-            np.array([model_start(s).as_array() for s in group]),
-            np.array([MODEL_IDS[s.model.name] for s in group], dtype=np.int64),
-            np.array([s.vehicle.params().as_array() for s in group]),
-            np.array([s.control.law().as_array(s.vehicle.params().k_d, s.collision.vx0)
-                      for s in group]),
-            np.array([s.model.min_speed for s in group]),
-        ))
-    states, models, params, controls, min_speed = arrays[0]
-    warm = np.empty((1, 2, integrate.N_LOG))
-    integrate.integrate_batch(states[:1].copy(), per_log, s0.substep, models[:1], params[:1],
-                              controls[:1], min_speed[:1], per_log, warm,
-                              np.empty(1, dtype=np.int64))  # compile or load the kernel
+    base = str(experiment.base_path.parent)
+    warm = prepare_chunk(items[:1], "bench", base)
+    integrate_chunk(warm)  # compile or load the kernel
+    chunks = [prepare_chunk(items[i:i + chunk], "bench", base)
+              for i in range(0, len(items), chunk)]
     start = time.perf_counter()
-    for states, models, params, controls, min_speed in arrays:
-        out = np.empty((len(states), steps // per_log + 1, integrate.N_LOG))
-        first = np.empty(len(states), dtype=np.int64)
-        integrate.integrate_batch(states, steps, s0.substep, models, params, controls,
-                                  min_speed, per_log, out, first)
-    return time.perf_counter() - start, steps * len(scenarios)
+    for c in chunks:
+        integrate_chunk(c)
+        for g in c.groups:
+            g.out = None
+    return time.perf_counter() - start, steps * len(items)
 
 
 def sumo_scaling() -> None:

@@ -46,9 +46,10 @@ def time_kind(a: tuple, steps: int, out: np.ndarray) -> float:
     start, model_ids, params, controls, cstates, path, min_speed = a
     states, cs = start.copy(), cstates.copy()
     first = np.empty(len(states), dtype=np.int64)
+    diverged = np.empty(len(states), dtype=np.int64)
     t0 = time.perf_counter()
     integrate.integrate_batch(states, steps, SUBSTEP, model_ids, params, controls, cs, path,
-                              min_speed, PER_LOG, out, first)
+                              min_speed, PER_LOG, out, first, diverged)
     return time.perf_counter() - t0
 
 

@@ -156,7 +156,7 @@ class Batch:
         integrate.integrate_batch(self.states, self.n, SUBSTEP, self.models, self.params,
                                   self.controls, np.zeros((self.runs, control.N_CSTATE)),
                                   STRAIGHT, self.min_speed, STEPS_PER_LOG, self.out,
-                                  self.first_kinematic)
+                                  self.first_kinematic, np.empty(self.runs, dtype=np.int64))
         return time.perf_counter() - t0
 
 

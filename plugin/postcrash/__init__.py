@@ -1,6 +1,33 @@
 """postcrash: post-collision recovery of an ego vehicle inside a traffic simulation."""
 
-from postcrash.highway import register_envs
+import hashlib
+import os
+from pathlib import Path
+
+
+def _numba_cache_dir() -> None:
+    """Point numba's cache at a folder named by the package's sources.
+
+    numba's cache notices a change in a compiled function's own file, not in one it inlines
+    from another module (the kernel inlines the models, the tyres and every control kind), so
+    an edited source could run with stale machine code. Keyed by a hash of every source, a
+    cache is never stale. A caller's own NUMBA_CACHE_DIR is left alone.
+    """
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return
+    digest = hashlib.sha256()
+    for source in sorted(Path(__file__).parent.rglob("*.py")):
+        digest.update(source.read_bytes())
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    os.environ["NUMBA_CACHE_DIR"] = str(home / "postcrash" / "numba" / digest.hexdigest()[:16])
+    import numba.core.config
+
+    numba.core.config.reload_config()
+
+
+_numba_cache_dir()
+
+from postcrash.highway import register_envs  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -1,4 +1,4 @@
-"""The ``postcrash`` command line: run, check, paper."""
+"""The ``postcrash`` command line: run, check, video, batch, tune, paper."""
 
 from __future__ import annotations
 

@@ -66,6 +66,12 @@ def steps_in(interval: float, substep: float, what: str) -> int:
     return n
 
 
+def slide_bound(vy0: float, vehicle: VehicleParams) -> float:
+    """The lateral slide no controller can beat: the impact's lateral velocity braked at most
+    at the friction's μ·g, vy0² / (2·μ·g) (the paper's linear tyres know no such bound)."""
+    return vy0 * vy0 / (2.0 * vehicle.friction * vehicle.g)
+
+
 def diverged_message(t: float, substep: float, vx: float, vehicle: VehicleParams, model: int,
                      min_speed: float) -> str:
     """What a diverged run says: where, and the sub-step the vehicle needs there."""
@@ -212,6 +218,7 @@ class Takeover:
             tr["lateral_accel"], tr["tyre_use"], tr["sliding"]))
         record["status"] = self.status
         record["kinematic_from_s"] = self.kinematic_from_s
+        record["lateral_slide_bound_m"] = slide_bound(self.start.vy, self.vehicle)
         if self.diverged:
             record["recovered"], record["time_to_recovery_s"] = False, None
             record["message"] = self.message

@@ -31,6 +31,7 @@ from postcrash.takeover import (
     STATUS_LOW_SPEED,
     STATUS_OK,
     diverged_message,
+    slide_bound,
     steps_in,
 )
 from postcrash.vehicle import N_PARAMS
@@ -211,6 +212,9 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
         low = g.first_kinematic >= 0
         columns["status"] = np.where(low, STATUS_LOW_SPEED, STATUS_OK).tolist()
         columns["message"] = [None] * len(g.runs)
+        columns["lateral_slide_bound_m"] = [
+            slide_bound(model_start(scenario).vy, scenario.vehicle.params())
+            for scenario in g.scenarios]
         for r, message in messages.items():
             columns["status"][r], columns["message"][r] = STATUS_DIVERGED, message
             columns["recovered"][r], columns["time_to_recovery_s"][r] = False, None

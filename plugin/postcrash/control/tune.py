@@ -32,7 +32,7 @@ from postcrash import integrate
 from postcrash.control import ControlSpec, RecoveryLaw, pack
 from postcrash.control import heuristic as H
 from postcrash.metrics import Thresholds
-from postcrash.models import MODEL_IDS
+from postcrash.models import model_id
 from postcrash.path import ReferencePath
 from postcrash.track import wrap
 from postcrash.vehicle import VehicleParams
@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 
 MARGIN = 0.9  # the search's thresholds are the scenario's times this
 ERROR_WEIGHT = 0.02  # s of cost per unit of mean normalised error
+DIVERGED_COST = 10.0  # times the duration: a law whose run blows up
 _TIME_SLACK = 1e-9  # as metrics: float slack for k·h times
 
 # Search space (the law's fields from it: ``_decode``). Times as a start and durations keep
@@ -195,7 +196,8 @@ class _Runs:
     """The model runs of a search: a population's laws → their costs, one kernel call."""
 
     def __init__(self, spec: ControlSpec, vehicle: VehicleParams, model: str, start: EgoState,
-                 duration: float, thresholds: Thresholds, min_speed: float) -> None:
+                 duration: float, thresholds: Thresholds, min_speed: float,
+                 tyres: str = "linear") -> None:
         h = spec.tune_substep
         self.steps = round(duration / h)
         self.h = h
@@ -205,10 +207,10 @@ class _Runs:
         path = ReferencePath.straight()
         base = replace(spec, kind="heuristic", law=spec.law.with_overrides(kind="heuristic"))
         self.record, self.cstate = pack(base, vehicle=vehicle, model=model, vx0=start.vx,
-                                        substep=h, path=path)
+                                        substep=h, path=path, tyres=tyres)
         self.path = path.table()
         self.state = np.array([start.vx, start.vy, start.wz, start.x, start.y, start.psi])
-        self.model = MODEL_IDS[model]
+        self.model = model_id(model, tyres)
         self.params = vehicle.as_array()
         self.min_speed = min_speed
         self.duration = duration
@@ -226,18 +228,22 @@ class _Runs:
         if len(self._out) < n:  # one log for every generation: no fresh pages each time
             self._out = np.empty((n, *self._out.shape[1:]))
         out = self._out[:n]
+        diverged = np.empty(n, np.int64)
         integrate.integrate_batch(
             np.tile(self.state, (n, 1)), self.steps, self.h, np.full(n, self.model, np.int64),
             np.tile(self.params, (n, 1)), controls, np.tile(self.cstate, (n, 1)), self.path,
-            np.full(n, self.min_speed), self.per_log, out, np.empty(n, np.int64))
+            np.full(n, self.min_speed), self.per_log, out, np.empty(n, np.int64), diverged)
         costs = np.empty(n)
         _costs(out, *self.limits, self.duration, ERROR_WEIGHT, costs)
+        # A law under which the run blows up is the worst there is (its log ends there).
+        costs[diverged >= 0] = DIVERGED_COST * self.duration
         self.evaluations += n
         return costs
 
 
 def tune(spec: ControlSpec, *, vehicle: VehicleParams, model: str, start: EgoState,
-         duration: float, thresholds: Thresholds, min_speed: float) -> Tuning:
+         duration: float, thresholds: Thresholds, min_speed: float,
+         tyres: str = "linear") -> Tuning:
     """The law of ``spec`` (its start: ``spec.law``) tuned for a run from ``start``.
 
     ``start`` is the post-impact state in the path frame: the run starts on the straight path
@@ -246,7 +252,7 @@ def tune(spec: ControlSpec, *, vehicle: VehicleParams, model: str, start: EgoSta
     ``spec.tune_seed``: the same inputs give the same law, bit for bit.
     """
     clock = time.perf_counter()
-    runs = _Runs(spec, vehicle, model, start, duration, thresholds, min_speed)
+    runs = _Runs(spec, vehicle, model, start, duration, thresholds, min_speed, tyres)
     first = spec.law.with_overrides(kind="heuristic")
     start_fields = np.array([getattr(first, k) for k in _FIELDS], dtype=np.float64)
     cost_start = float(runs.costs(start_fields[None, :])[0])
