@@ -67,6 +67,8 @@ SINGLE_TARGET = 5e6  # sub-steps/s, one run on one core
 BATCH_PER_THREAD = 0.8  # batch/single >= 0.8 per thread: 1.6x on 2 cores
 LONG_SHORT_TARGET = 0.8  # 200 s rate / 20 s rate (this benchmark's own bar for "no slow-down")
 SPEEDUP_TARGET = 10.0  # kernel vs solve_ivp RK45, wall time of the 20 s run
+TYRE_TARGET = 0.6  # fiala's sub-steps per second / the linear tyres'
+TYRES = ("linear", "fiala", "pacejka")
 
 
 @dataclass(frozen=True)
@@ -79,10 +81,10 @@ class Case:
     start: np.ndarray  # (6,) vx, vy, wz, x, y, psi
 
 
-def case1() -> Case:
+def case1(tyres: str = "linear") -> Case:
     veh = vehicle.PRESETS[VEHICLE]
     law = control.PRESETS[CONTROL]
-    return Case(model=models.MODEL_IDS[MODEL], params=veh.as_array(),
+    return Case(model=models.model_id(MODEL, tyres), params=veh.as_array(),
                 params_tuple=veh.as_tuple(), control=law.as_array(veh.k_d, VX0), law=law,
                 start=np.array([VX0, VY0, WZ0, 0.0, 0.0, 0.0], dtype=np.float64))
 
@@ -250,12 +252,16 @@ def main(argv: list[str] | None = None) -> int:
     batch = Batch.make(case, args.runs, n_short)
     rhs = make_rhs(case)
 
+    tyred = {t: (SingleRun.make(case1(t), n_short), Batch.make(case1(t), args.runs, n_short))
+             for t in TYRES}
+
     # Warm-up: compile (or load from numba's cache) every function with the timed argument types.
     t0 = time.perf_counter()
     SingleRun.make(case, 10).time_once()
     Batch.make(case, 2, 10).time_once()
     rhs(0.0, case.start)
     warmup = time.perf_counter() - t0
+    tyre_best = {(t, kind): math.inf for t in TYRES for kind in ("single", "batch")}
 
     # Interleaved rounds, so that a burst of load on a shared machine hits all figures alike.
     best = {"short": math.inf, "long": math.inf, "batch": math.inf, "rk45": math.inf}
@@ -266,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
         best["batch"] = min(best["batch"], batch.time_once())
         wall, rk45_state, rk45_nfev = rk45(case, rhs)
         best["rk45"] = min(best["rk45"], wall)
+        for t, (single, many) in tyred.items():
+            tyre_best[t, "single"] = min(tyre_best[t, "single"], single.time_once())
+            tyre_best[t, "batch"] = min(tyre_best[t, "batch"], many.time_once())
 
     t0 = time.perf_counter()
     reference = dop853_piecewise(case, rhs, REF_RTOL, REF_ATOL)
@@ -331,6 +340,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"   note: the kernel's error against the rtol {REF_RTOL:g} reference is that "
               f"reference's own error,\n   an upper bound only (both references took "
               f"{reference_wall:.2f} s)")
+    print(f"5. tyres (model.tyres; the same {SHORT_S:g} s Case 1 run, friction 1): sub-steps/s "
+          "and the ratio to the paper's linear tyres")
+    for kind, runs in (("single", 1), ("batch", args.runs)):
+        linear = tyre_best["linear", kind]
+        for t in TYRES:
+            rate = runs * n_short / tyre_best[t, kind]
+            ratio = linear / tyre_best[t, kind]
+            target = f">= {TYRE_TARGET:g}x linear" if t == "fiala" else ""
+            result = verdict(ratio >= TYRE_TARGET) if t == "fiala" else ""
+            row(f"   {t}, {'one run' if kind == 'single' else f'batch of {runs}'}",
+                f"{rate / 1e6:.2f} M/s, {ratio:.2f}x", target, result)
     return 0
 
 

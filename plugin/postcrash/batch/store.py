@@ -28,6 +28,10 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "max_steer_rad": pa.float64(),
     "max_steer_rate_rad_s": pa.float64(),
     "max_tractive_force_n": pa.float64(),
+    "peak_lateral_accel_mps2": pa.float64(),
+    "peak_tyre_utilization": pa.float64(),
+    "saturated_s": pa.float64(),
+    "lateral_slide_bound_m": pa.float64(),
     "kinematic_from_s": pa.float64(),
     "back_in_original_lane": pa.bool_(),
     "secondary_collisions": pa.int64(),
@@ -35,6 +39,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "min_ttc_s": pa.float64(),
     "max_neighbour_decel_mps2": pa.float64(),
     "status": pa.string(),
+    "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),
     "wall_s": pa.float64(),
 }
