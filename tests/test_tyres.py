@@ -56,9 +56,14 @@ def test_fiala_is_linear_at_small_slip_and_saturates_at_the_friction():
     assert below[1] == pytest.approx(-mu * fz, rel=1e-6) and above[1] == -mu * fz
     assert above[3] and not below[3]
     # The friction circle: a tractive force leaves less for the lateral one.
-    fx, fy, use, _ = models.fiala(1.0, c, fz, mu, 0.6 * mu * fz)
+    fx, fy, limit, _ = models.fiala(1.0, c, fz, mu, 0.6 * mu * fz)
     assert fx == 0.6 * mu * fz and fy == pytest.approx(-0.8 * mu * fz, rel=1e-12)
-    assert use == pytest.approx(1.0, rel=1e-12)
+    assert limit == mu * fz and math.hypot(fx, fy) == pytest.approx(limit, rel=1e-12)
+    # The polynomial form equals Fiala's as printed (DESIGN §3.6) below the sliding slip.
+    for z in np.linspace(-0.99 * z_sl, 0.99 * z_sl, 41):
+        peak = mu * fz
+        printed = -c * z + c * c * abs(z) * z / (3 * peak) - c**3 * z**3 / (27 * peak * peak)
+        assert models.fiala(z, c, fz, mu, 0.0)[1] == pytest.approx(printed, rel=1e-12, abs=1e-9)
     assert models.fiala(1.0, c, fz, mu, 5.0 * fz)[0] == mu * fz  # traction limited too
 
 

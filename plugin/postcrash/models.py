@@ -122,42 +122,44 @@ def planar(vx, vy, wz, sin_psi, cos_psi):
 
 @njit(cache=True, inline="always")
 def fiala(z, c, fz, mu, f):
-    """Fiala's brush tyre on one axle with a friction circle (DESIGN §3.6): (Fx, Fy, share of
-    the circle used, sliding). z is the slip (tan α), c the axle's cornering stiffness, f the
-    tractive force asked of the axle."""
+    """Fiala's brush tyre on one axle with a friction circle (DESIGN §3.6): (Fx, Fy, the
+    friction's limit μ·Fz, sliding). z is the slip (tan α), c the axle's cornering stiffness,
+    f the tractive force asked of the axle.
+
+    Below the sliding slip z_sl = 3·Fpeak/C, with q = C·z / (3·Fpeak) (|q| < 1),
+    −C·z + C²·|z|·z/(3·Fpeak) − C³·z³/(27·Fpeak²) = −C·z·(1 − |q| + q²/3): one division.
+    """
     limit = mu * fz
     fx = min(max(f, -limit), limit)
     peak = math.sqrt(max(limit * limit - fx * fx, 0.0))
-    if 3.0 * peak > c * abs(z):  # |z| < z_sl = 3·Fpeak/C
-        fy = -c * z + c * c * abs(z) * z / (3.0 * peak) - c * c * c * z * z * z / (27.0 * peak
-                                                                                    * peak)
-        sliding = False
-    else:
-        fy = -peak if z > 0.0 else peak
-        sliding = True
-    return fx, fy, math.hypot(fx, fy) / limit if limit > 0.0 else 1.0, sliding
+    cz = c * z
+    if 3.0 * peak > abs(cz):
+        q = cz / (3.0 * peak)
+        return fx, -cz * (1.0 - abs(q) + q * q / 3.0), limit, False
+    return fx, -peak if z > 0.0 else peak, limit, True
 
 
 @njit(cache=True, inline="always")
 def pacejka(alpha, fz, mu, f, p):
     """CommonRoad's lateral Magic Formula (``tire_model.formula_lateral``, camber 0) on one axle,
     its peak D scaled by the friction and shared with the tractive force by a friction circle
-    (the cornering stiffness K_y = K·Fz kept): (Fx, Fy, share of the circle used, sliding)."""
+    (the cornering stiffness K_y = K·Fz kept): (Fx, Fy, the friction's limit, sliding)."""
     limit = p[TYRE_D] * mu * fz
     fx = min(max(f, -limit), limit)
     d_y = math.sqrt(max(limit * limit - fx * fx, 0.0))
     if d_y <= 0.0:
-        return fx, 0.0, 1.0, True
+        return fx, 0.0, limit, True
     b_y = p[TYRE_K] * fz / (p[TYRE_C] * d_y)
     x = b_y * alpha
     fy = d_y * math.sin(p[TYRE_C] * math.atan(x - p[TYRE_E] * (x - math.atan(x))))
-    return fx, fy, math.hypot(fx, fy) / limit, abs(x) >= p[TYRE_X_PEAK]
+    return fx, fy, limit, abs(x) >= p[TYRE_X_PEAK]
 
 
 @njit(cache=True, inline="always")
 def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
     """Each axle's (Fx, Fy), the larger share of an axle's friction circle used, and whether
-    an axle slides, for saturating tyres; static loads Fz = m·g·l_other/L."""
+    an axle slides, for saturating tyres; static loads Fz = m·g·l_other/L. (The share is only
+    read for the log: the compiled stages drop it.)"""
     lf, lr = p[LF], p[LR]
     wheelbase = lf + lr
     weight = p[M] * p[G]
@@ -167,30 +169,32 @@ def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
         alpha_f = math.atan2(vy + lf * wz, vx) - d
         alpha_r = math.atan2(vy - lr * wz, vx)
     else:
-        alpha_f = (vy + lf * wz) / vx - d
-        alpha_r = (vy - lr * wz) / vx
+        inv_vx = 1.0 / vx
+        alpha_f = (vy + lf * wz) * inv_vx - d
+        alpha_r = (vy - lr * wz) * inv_vx
     if tyres == FIALA:
         # The 3DOF model's slip angle enters Fiala's brush as z = tan α (DESIGN §3.6).
         zf = math.tan(alpha_f) if reference else alpha_f
         zr = math.tan(alpha_r) if reference else alpha_r
-        fxf, fyf, uf, sf = fiala(zf, 2.0 * p[C_AF], fzf, mu, f)
-        fxr, fyr, ur, sr = fiala(zr, 2.0 * p[C_AR], fzr, mu, f)
+        fxf, fyf, lim_f, sf = fiala(zf, 2.0 * p[C_AF], fzf, mu, f)
+        fxr, fyr, lim_r, sr = fiala(zr, 2.0 * p[C_AR], fzr, mu, f)
     else:
-        fxf, fyf, uf, sf = pacejka(alpha_f, fzf, mu, f, p)
-        fxr, fyr, ur, sr = pacejka(alpha_r, fzr, mu, f, p)
-    return fxf, fyf, fxr, fyr, max(uf, ur), sf or sr
+        fxf, fyf, lim_f, sf = pacejka(alpha_f, fzf, mu, f, p)
+        fxr, fyr, lim_r, sr = pacejka(alpha_r, fzr, mu, f, p)
+    return fxf, fyf, fxr, fyr, lim_f, lim_r, sf or sr
 
 
 @njit(cache=True, inline="always")
 def balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p):
     """The single-track balance with axle forces (DESIGN §3.6): the generalized model's, with
     its rolling resistance, or the 3DOF model's (§3.3), without."""
-    m, iz, lf, lr = p[M], p[IZ], p[LF], p[LR]
+    m, lf, lr = p[M], p[LF], p[LR]
+    inv_m, inv_iz = 1.0 / m, 1.0 / p[IZ]
     sd, cd = sin_cos(d)
     rolling = 0.0 if reference else m * (p[MU0] + p[MU1] * vx * vx) * p[G]
-    dvx = (fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * vx) / m + wz * vy
-    dvy = (fxf * sd + fyf * cd + fyr - rolling * sd) / m - wz * vx
-    dwz = (lf * fyf * cd - lr * fyr + lf * fxf * sd - rolling * lf * sd) / iz
+    dvx = (fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * vx) * inv_m + wz * vy
+    dvy = (fxf * sd + fyf * cd + fyr - rolling * sd) * inv_m - wz * vx
+    dwz = (lf * fyf * cd - lr * fyr + lf * fxf * sd - rolling * lf * sd) * inv_iz
     return dvx, dvy, dwz
 
 
@@ -202,7 +206,7 @@ def dynamic(model, vx, vy, wz, d, f, p):
     if model == REFERENCE_3DOF:
         return reference_3dof(vx, vy, wz, d, f, p)
     reference = model % _BODIES == REFERENCE_3DOF
-    fxf, fyf, fxr, fyr, _, _ = axle_forces(model // _BODIES, reference, vx, vy, wz, d, f, p)
+    fxf, fyf, fxr, fyr, _, _, _ = axle_forces(model // _BODIES, reference, vx, vy, wz, d, f, p)
     return balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p)
 
 
@@ -222,9 +226,11 @@ def tyre_use(model, vx, vy, wz, d, f, p):
         uf = math.hypot(f, 2.0 * p[C_AF] * zf) / (p[FRICTION] * weight * lr / wheelbase)
         ur = math.hypot(f, 2.0 * p[C_AR] * zr) / (p[FRICTION] * weight * lf / wheelbase)
         return max(uf, ur), False
-    _, _, _, _, use, sliding = axle_forces(model // _BODIES, model % _BODIES == REFERENCE_3DOF,
-                                           vx, vy, wz, d, f, p)
-    return use, sliding
+    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(
+        model // _BODIES, model % _BODIES == REFERENCE_3DOF, vx, vy, wz, d, f, p)
+    use_f = math.hypot(fxf, fyf) / lim_f if lim_f > 0.0 else 1.0
+    use_r = math.hypot(fxr, fyr) / lim_r if lim_r > 0.0 else 1.0
+    return max(use_f, use_r), sliding
 
 
 @njit(cache=True)
