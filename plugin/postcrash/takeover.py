@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from postcrash import integrate, models
-from postcrash.control import ControlSpec, RecoveryLaw, pack
+from postcrash.control import ControlSpec, pack
 from postcrash.control import layout as L
 from postcrash.metrics import Thresholds, as_record, recovery_metrics
 from postcrash.path import ReferencePath
@@ -99,16 +99,12 @@ def resolve(control: ControlSpec, *, vehicle: VehicleParams, model: str, start: 
 
 
 class Takeover:
-    def __init__(self, *, vehicle: VehicleParams, model: str,
-                 control: ControlSpec | None = None, start: EgoState, substep: float,
-                 log_interval: float, duration: float, reference: ReferencePath,
-                 thresholds: Thresholds = DEFAULT_THRESHOLDS, min_speed: float = 1.0,
-                 law: RecoveryLaw | None = None, tyres: str = "linear") -> None:
-        """``control`` is the controller; ``law`` (the paper's law alone) is short for
-        ``ControlSpec(kind=law.kind, law=law)``. "tuned" is tuned here, for ``start``.
-        ``tyres``: "linear" (the paper's models), "fiala" or "pacejka" (DESIGN §3.6)."""
-        if control is None:
-            control = ControlSpec(kind=law.kind, law=law)
+    def __init__(self, *, vehicle: VehicleParams, model: str, control: ControlSpec,
+                 start: EgoState, substep: float, log_interval: float, duration: float,
+                 reference: ReferencePath, thresholds: Thresholds = DEFAULT_THRESHOLDS,
+                 min_speed: float = 1.0, tyres: str = "linear") -> None:
+        """``control`` is the controller ("tuned" is tuned here, for ``start``); ``tyres``:
+        "linear" (the paper's models), "fiala" or "pacejka" (DESIGN §3.6)."""
         control, self.tuning = resolve(control, vehicle=vehicle, model=model, start=start,
                                        reference=reference, duration=duration,
                                        thresholds=thresholds, min_speed=min_speed,
