@@ -15,6 +15,7 @@ import numpy as np
 from postcrash import integrate, models
 from postcrash.control import ControlSpec, pack
 from postcrash.control import layout as L
+from postcrash.control.feedback import jacobian
 from postcrash.metrics import Thresholds, as_record, recovery_metrics
 from postcrash.path import ReferencePath
 from postcrash.vehicle import VehicleParams
@@ -29,16 +30,7 @@ _RK4_STABLE = 2.78  # RK4's stability region reaches h·|λ| = 2.785 on the nega
 def stable_substep(vehicle: VehicleParams, model: int, vx: float) -> float:
     """The longest RK4 sub-step stable for the vehicle's lateral modes at speed vx (from the
     eigenvalues of the model's Jacobian in vy, wz)."""
-    p = vehicle.as_tuple()
-    jac = np.empty((2, 2))
-    for j in range(2):
-        step = 1e-6 * max(1.0, vx)
-        plus, minus = [0.0, 0.0], [0.0, 0.0]
-        plus[j], minus[j] = step, -step
-        fp = models.dynamic(model, vx, plus[0], plus[1], 0.0, 0.0, p)
-        fm = models.dynamic(model, vx, minus[0], minus[1], 0.0, 0.0, p)
-        jac[0, j] = (fp[1] - fm[1]) / (2.0 * step)
-        jac[1, j] = (fp[2] - fm[2]) / (2.0 * step)
+    jac = jacobian(model, vx, vehicle.as_tuple())[:, :2]  # the one feedback's gains use
     fastest = float(np.abs(np.linalg.eigvals(jac)).max())
     return _RK4_STABLE / fastest if fastest > 0.0 else math.inf
 
