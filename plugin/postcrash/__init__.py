@@ -5,19 +5,27 @@ import os
 from pathlib import Path
 
 
+# Modules no compiled function imports: editing them leaves the kernels' cache valid.
+_NOT_IN_KERNELS = {"sumo", "highway", "batch", "cli.py", "plots.py", "runner.py", "outputs.py",
+                   "scenario.py", "paper.py", "__main__.py", "errors.py", "contacts.py"}
+
+
 def _numba_cache_dir() -> None:
     """Point numba's cache at a folder named by the package's sources.
 
     numba's cache notices a change in a compiled function's own file, not in one it inlines
     from another module (the kernel inlines the models, the tyres and every control kind), so
-    an edited source could run with stale machine code. Keyed by a hash of every source, a
-    cache is never stale. A caller's own NUMBA_CACHE_DIR is left alone.
+    an edited source could run with stale machine code. Keyed by a hash of every source the
+    kernels can reach (all but the host adapters, the batch runner and the command line, which
+    no kernel imports), a cache is never stale. A caller's own NUMBA_CACHE_DIR is left alone.
     """
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     digest = hashlib.sha256()
-    for source in sorted(Path(__file__).parent.rglob("*.py")):
-        digest.update(source.read_bytes())
+    package = Path(__file__).parent
+    for source in sorted(package.rglob("*.py")):
+        if source.relative_to(package).parts[0] not in _NOT_IN_KERNELS:
+            digest.update(source.read_bytes())
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     os.environ["NUMBA_CACHE_DIR"] = str(home / "postcrash" / "numba" / digest.hexdigest()[:16])
     import numba.core.config
