@@ -371,11 +371,20 @@ def load_scenario(path: str | Path, sets: list[str] = ()) -> Scenario:
     return validate(data, str(path), bool(sets), base=path.parent)
 
 
+def from_keywords(keywords: dict[str, Any], source: str, base: Path = Path("."),
+                  **context: Any) -> Scenario:
+    """A scenario from a plugin call's keyword arguments (``attach``, ``CollisionInjection``):
+    the same names, defaults and validation as a scenario file, top-level keys as they are and
+    sections as dicts. ``context`` carries what the running host fixes (its step length, say)
+    to the checks."""
+    return validate(dict(keywords), source, base=base, context=context)
+
+
 def validate(data: dict, source: str, with_sets: bool = False,
-             base: Path = Path(".")) -> Scenario:
+             base: Path = Path("."), context: dict[str, Any] | None = None) -> Scenario:
     """Validate a scenario's data; relative file paths in it are relative to ``base``."""
     try:
-        return Scenario.model_validate(data, context={"base": str(base)})
+        return Scenario.model_validate(data, context={"base": str(base), **(context or {})})
     except ValidationError as e:
         where = f"{source} (with --set)" if with_sets else source
         raise InputError(_describe(e.errors()[0], where)) from None
