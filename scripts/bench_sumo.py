@@ -65,9 +65,9 @@ def main() -> None:
                 best[key] = min(best.get(key, wall), wall)
                 folder = folder_run if impact and interface == "libsumo" else folder
     at_once, in_all = vehicle_counts(folder)
-    sim_s = scenario.sumo.end
+    sim_s = scenario.sumo.end_s
     print(f"postcrash SUMO benchmark: {args.scenario.name}, {sim_s:g} s simulated at "
-          f"{scenario.sumo.step_length:g} s steps, impact at {scenario.collisions()[0].time:g} s "
+          f"{scenario.sumo.step:g} s steps, impact at {scenario.collisions()[0].time:g} s "
           f"for {scenario.duration:g} s, RK4 sub-step {scenario.substep * 1e3:g} ms")
     print(f"  vehicles: {at_once} at once at most, {in_all} in all; best of {args.repeats} "
           "interleaved rounds\n")

@@ -4,7 +4,6 @@ import hashlib
 import os
 from pathlib import Path
 
-
 # Modules no compiled function imports: editing them leaves the kernels' cache valid.
 _NOT_IN_KERNELS = {"sumo", "highway", "batch", "cli.py", "plots.py", "runner.py", "outputs.py",
                    "scenario.py", "paper.py", "__main__.py", "errors.py", "contacts.py"}

@@ -80,21 +80,21 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
 
 
 def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
-    from postcrash.sumo.run import run_sumo, ssm_min_ttc
+    from postcrash.sumo.run import run_sumo
 
-    runs = run_sumo(scenario, folder, source)
-    if not runs:
+    recoveries = run_sumo(scenario, folder, source)
+    if not recoveries:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT, "events": []}, None)
-    events = [r.metrics(ssm_min_ttc(folder / "ssm.xml", r.vid, r.impact_time)) for r in runs]
-    trajectories = {r.vid: _columns(r.takeover) for r in runs}
-    primary = runs[0]
+    events = [r.metrics() for r in recoveries]
+    trajectories = {r.vehicle: r.trajectory() for r in recoveries}
     metrics = dict(events[0])
     if len(events) > 1:
         metrics["events"] = events
-    result = RunResult(scenario, metrics, trajectories[primary.vid], trajectories)
+    result = RunResult(scenario, metrics, trajectories[recoveries[0].vehicle], trajectories)
     from postcrash.plots import plot_sumo_run
 
-    plot_sumo_run(folder / "fcd.parquet", runs, folder / "run.png", scenario.name)
+    plot_sumo_run(folder / "fcd.parquet", [r.run for r in recoveries], folder / "run.png",
+                  scenario.name)
     return result
 
 

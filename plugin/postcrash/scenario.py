@@ -10,6 +10,7 @@ import os
 import re
 import tomllib
 import typing
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -17,6 +18,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     ValidationInfo,
     field_validator,
@@ -87,31 +89,138 @@ class CollisionSection(_Section):
 
 
 class SumoSection(_Section):
-    network: str  # .net.xml, relative to the scenario file
-    routes: str | list[str]  # .rou.xml file(s), relative to the scenario file
-    step_length: Positive = 0.1  # s
-    lateral_resolution: Positive = 0.8  # m, sublane model: neighbours see the ego's offset
-    seed: Annotated[int, Field(ge=0)] = 42
-    scale: Positive = 1.0  # SUMO's --scale: the routes' traffic times this
-    end: Positive = 3600.0  # s, simulation end
+    """The SUMO simulation: a ``.sumocfg`` of the user's (its network, routes, additional files
+    and options; the keys given here override it), or a network and routes of postcrash's
+    (DESIGN §7). ``step``, ``begin``, ``end``, ``net_file`` and ``route_files`` are the
+    values in effect."""
+
+    config: str | None = None  # .sumocfg, relative to the scenario file
+    network: str | None = None  # .net.xml, relative to the scenario file
+    routes: str | list[str] | None = None  # .rou.xml file(s), relative to the scenario file
+    step_length: Positive | None = None  # s; default: the config's, or 0.1 without one
+    lateral_resolution: Positive | None = None  # m, sublane model; default 0.8 without config
+    seed: Annotated[int, Field(ge=0)] | None = None  # default: the config's, or 42
+    scale: Positive | None = None  # SUMO's --scale: the routes' traffic times this
+    end: Positive | None = None  # s, simulation end; default: the config's, or 3600
+    args: list[str] = []  # further SUMO options, as on its command line
     gui: bool = False  # sumo-gui through TraCI (needs a display)
     interface: Literal["libsumo", "traci"] = "libsumo"
     cg_to_front: Positive | None = None  # m, CG to front bumper; default half the length
     neighbour_radius: Positive = 100.0  # m, vehicles this close to the ego are watched
     ssm_range: Positive = 50.0  # m, SSM device range
+    _effective: dict[str, Any] = PrivateAttr(default_factory=dict)
 
-    @field_validator("network", "routes")
+    @field_validator("network", "routes", "config")
     @classmethod
-    def _existing(cls, value: str | list[str], info: ValidationInfo) -> str | list[str]:
+    def _existing(cls, value: str | list[str] | None,
+                  info: ValidationInfo) -> str | list[str] | None:
+        if value is None:
+            return None
+        if (info.context or {}).get("attached"):
+            raise ValueError(f"|{value!r}|no {info.field_name} here: the simulation "
+                             f"postcrash attaches to is running already")
         base = Path((info.context or {}).get("base", "."))
-        paths = [value] if isinstance(value, str) else value
-        resolved = []
-        for p in paths:
-            full = (base / p).resolve()
-            if not full.is_file():
-                raise ValueError(f"|{p!r}|an existing file (looked for {full})")
-            resolved.append(str(full))
+        resolved = [_existing_file(base, p) for p in ([value] if isinstance(value, str)
+                                                      else value)]
         return resolved[0] if isinstance(value, str) else resolved
+
+    @model_validator(mode="after")
+    def _in_effect(self, info: ValidationInfo) -> SumoSection:
+        context = info.context or {}
+        if context.get("attached"):
+            given = [k for k in ("step_length", "lateral_resolution", "seed", "scale", "end",
+                                 "args", "gui", "interface", "ssm_range")
+                     if k in self.model_fields_set]
+            if given:
+                raise ValueError(f"{given[0]}|{getattr(self, given[0])!r}|no {given[0]} "
+                                 "here: the simulation postcrash attaches to is running "
+                                 "already (attach takes cg_to_front and neighbour_radius)")
+            self._effective.update(step=context["step_length"], begin=None, end=None,
+                                   net_file=None, route_files=[])
+            return self
+        options = read_sumocfg(Path(self.config)) if self.config else {}
+        here = Path(self.config).parent if self.config else Path(".")
+
+        def option(name: str, cast, default):
+            if name not in options:
+                return default
+            try:
+                return cast(options[name])
+            except ValueError:
+                raise ValueError(f"config|{self.config!r}|a {name} that is a number, not "
+                                 f"{options[name]!r}") from None
+
+        net_file = self.network or (str((here / options["net-file"]).resolve())
+                                    if "net-file" in options else None)
+        if net_file is None:
+            raise ValueError("network|missing|a network (or a config with a net-file)")
+        if self.routes is not None:
+            route_files = [self.routes] if isinstance(self.routes, str) else list(self.routes)
+        elif self.config is None:
+            raise ValueError("routes|missing|route files (or a config with them)")
+        else:
+            route_files = [str((here / f.strip()).resolve())
+                           for f in options.get("route-files", "").split(",") if f.strip()]
+        for f in [net_file, *route_files]:
+            if not Path(f).is_file():
+                raise ValueError(f"config|{self.config!r}|a config whose files exist "
+                                 f"({f} does not)")
+        self._effective.update(
+            step=self.step_length or option("step-length", float,
+                                            1.0 if self.config else DEFAULT_STEP_S),
+            begin=option("begin", float, 0.0),
+            end=self.end or option("end", float, None if self.config else DEFAULT_END_S),
+            net_file=net_file, route_files=route_files)
+        return self
+
+    @property
+    def step(self) -> float:
+        """s, SUMO's step in effect."""
+        return self._effective["step"]
+
+    @property
+    def begin(self) -> float | None:
+        """s, when the simulation starts (None: attached, already running)."""
+        return self._effective["begin"]
+
+    @property
+    def end_s(self) -> float | None:
+        """s, when the simulation ends (None: when its routes are done)."""
+        return self._effective["end"]
+
+    @property
+    def net_file(self) -> str | None:
+        return self._effective["net_file"]
+
+    @property
+    def route_files(self) -> list[str]:
+        return self._effective["route_files"]
+
+
+DEFAULT_STEP_S = 0.1  # s, SUMO's step for a network and routes of postcrash's
+DEFAULT_END_S = 3600.0  # s
+DEFAULT_LATERAL_RESOLUTION_M = 0.8  # m
+DEFAULT_SEED = 42
+
+
+def _existing_file(base: Path, name: str) -> str:
+    full = (base / name).resolve()
+    if not full.is_file():
+        raise ValueError(f"|{name!r}|an existing file (looked for {full})")
+    return str(full)
+
+
+def read_sumocfg(path: Path) -> dict[str, str]:
+    """A SUMO configuration's options, as SUMO reads them: each element's tag is an option,
+    its ``value`` attribute the value (files relative to the configuration)."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ValueError(f"config|{str(path)!r}|a SUMO configuration (XML): {e}") from None
+    if root.tag not in ("configuration", "sumoConfiguration"):
+        raise ValueError(f"config|{str(path)!r}|a SUMO configuration (<configuration>), not "
+                         f"<{root.tag}>")
+    return {e.tag: e.attrib["value"] for e in root.iter() if e is not root and "value" in e.attrib}
 
 
 TUNE_START = "paper-case2-generalized"  # tuned's starting point without a preset
@@ -235,7 +344,7 @@ class Scenario(_Section):
         return [c for c in events if c.enabled]
 
     @model_validator(mode="after")
-    def _steps_fit(self) -> Scenario:
+    def _steps_fit(self, info: ValidationInfo) -> Scenario:
         if self.substep > self.log_interval:
             raise ValueError(f"substep|{self.substep}|at most log_interval ({self.log_interval})")
         if not _whole(self.log_interval, self.substep):
@@ -259,7 +368,8 @@ class Scenario(_Section):
             raise ValueError(f"control.tune_substep|{self.control.tune_substep}|a step that "
                              f"divides duration ({self.duration} s)")
         if self.backend == "sumo":
-            self._check_sumo()
+            context = info.context or {}
+            self._check_sumo(context["step_length"] if context.get("attached") else None)
         if self.backend == "highway":
             self._check_highway()
         return self
@@ -279,23 +389,34 @@ class Scenario(_Section):
             raise ValueError(f"collision.time|{self.collision.time}|a whole number of frames "
                              f"({frame:g} s)")
 
-    def _check_sumo(self) -> None:
+    def _check_sumo(self, attached_step: float | None) -> None:
+        """``attached_step``: the step length of the running simulation attached to."""
+        if attached_step is not None:
+            if not _whole(attached_step, self.substep):
+                raise ValueError(f"substep|{self.substep}|a step that divides the "
+                                 f"simulation's step length ({attached_step} s)")
+            return  # the impact's time is checked against the running simulation's clock
         if self.sumo is None:
-            raise ValueError("sumo|missing|a [sumo] section with network and routes")
-        step = self.sumo.step_length
+            raise ValueError("sumo|missing|a [sumo] section with a config, or a network and "
+                             "routes")
+        step = self.sumo.step
         if not _whole(step, self.substep):
             raise ValueError(f"sumo.step_length|{step}|a whole number of substeps "
                              f"({self.substep} s)")
         events = self.collision if isinstance(self.collision, list) else [self.collision]
         seen = set()
+        begin, end = self.sumo.begin, self.sumo.end_s
         for i, event in enumerate(events):
             key = "collision" if not isinstance(self.collision, list) else f"collision[{i}]"
-            if event.time >= self.sumo.end:
-                raise ValueError(f"{key}.time|{event.time}|a time before sumo.end "
-                                 f"({self.sumo.end} s)")
-            if not _whole_or_zero(event.time, step):
+            if end is not None and event.time >= end:
+                raise ValueError(f"{key}.time|{event.time}|a time before sumo.end ({end} s)")
+            if event.time < begin:
+                raise ValueError(f"{key}.time|{event.time}|a time after the simulation's "
+                                 f"begin ({begin} s)")
+            if not _whole_or_zero(event.time - begin, step):
                 raise ValueError(f"{key}.time|{event.time}|a whole number of SUMO steps "
-                                 f"({step} s)")
+                                 f"({step} s)" + (f" from its begin ({begin} s)" if begin
+                                                   else ""))
             if event.enabled and event.vehicle in seen:
                 raise ValueError(f"{key}.vehicle|{event.vehicle!r}|one impact per vehicle")
             seen.add(event.vehicle)

@@ -8,7 +8,7 @@ import pytest
 from postcrash.scenario import load_scenario
 from postcrash.sumo import host
 from postcrash.sumo.frames import from_sumo, to_sumo
-from postcrash.sumo.run import EgoRun
+from postcrash.sumo.recovery import EgoRun
 
 from .conftest import write_scenario
 
@@ -68,7 +68,7 @@ def test_a_left_steer_moves_the_ego_left(session, k_dir, sign):
     # A 0.5° steering pulse over 2 s, no impact: positive steering is to the left.
     sim, scenario = session(k_dir=k_dir, a1_deg=0.5, k1=0.0, tau0=0.0, tau1=2.0, tau2=2.0,
                             tau3=3.0, a_c=0.0, tau_c1=0.0, tau_c2=1.0)
-    run = EgoRun(sim, scenario, scenario.collisions()[0], 10.0)
+    run = EgoRun(sim, scenario, scenario.collisions()[0], 10.0, scenario.sumo.step)
     lateral = [sim.vehicle.getLateralLanePosition("ego")]
     for _ in range(10):
         run.drive()

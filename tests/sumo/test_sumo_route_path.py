@@ -10,8 +10,9 @@ import pytest
 from postcrash.scenario import read_toml, validate
 from postcrash.sumo import host
 from postcrash.sumo.frames import from_sumo
+from postcrash.sumo.recovery import PATH_MARGIN_M, STATUS_LEFT_ROAD
 from postcrash.sumo.route_path import BEHIND_M, RoutePath, route_path
-from postcrash.sumo.run import PATH_MARGIN_M, STATUS_LEFT_ROAD, run_sumo
+from postcrash.sumo.run import run_sumo
 
 from ..conftest import SCENARIOS
 
@@ -70,7 +71,7 @@ def drives(tmp_path_factory):
                   Drive("probe_through", 12.0, 800.0), Drive("probe_leaving", 4.0, 1200.0)]
         while not all(d.done for d in drives):
             sim.simulationStep()
-            now = round(sim.simulation.getTime() - scenario.sumo.step_length, 3)
+            now = round(sim.simulation.getTime() - scenario.sumo.step, 3)
             present = set(sim.vehicle.getIDList())
             for vid in present & {"ego", "probe_through", "probe_leaving"}:
                 # Straight down their lanes: no lane changes, no sublane manoeuvres (which
@@ -155,7 +156,7 @@ def test_on_the_straight_motorway_the_path_is_the_lane(tmp_path):
     scenario = validate(read_toml(source), str(source), base=source.parent)
     sim = host.start(scenario, tmp_path, ["ego"], str(source))
     try:
-        for _ in range(round(140.0 / scenario.sumo.step_length) + 1):
+        for _ in range(round(140.0 / scenario.sumo.step) + 1):
             sim.simulationStep()
         route = route_path(sim, "ego", 800.0)
         lane = np.asarray(sim.lane.getShape(sim.vehicle.getLaneID("ego")))
@@ -180,7 +181,8 @@ def test_leaving_the_road_in_a_curve(tmp_path, vy0, duration, left_road):
     scenario, source = curved_scenario(
         duration=duration, sumo={"end": 147.0 + duration + 1.0},
         collision={"time": 147.0, "vy0": vy0, "wz0": 0.0}, control={"kind": "none"})
-    (run,) = run_sumo(scenario, tmp_path, source)
+    (recovery,) = run_sumo(scenario, tmp_path, source)
+    run = recovery.run
     assert run.lane_at_impact == "bend_left_1"
     tr = run.takeover.trajectory()
     e_y = tr["lateral_error"]

@@ -12,8 +12,14 @@ import subprocess
 from pathlib import Path
 from types import ModuleType
 
+from traci.exceptions import FatalTraCIError
+
 from postcrash.errors import InputError
-from postcrash.scenario import Scenario
+from postcrash.scenario import (
+    DEFAULT_LATERAL_RESOLUTION_M,
+    DEFAULT_SEED,
+    Scenario,
+)
 
 SSM_MEASURES = "TTC DRAC PET"
 
@@ -38,23 +44,39 @@ def netconvert(nodes: Path, edges: Path, output: Path) -> None:
                    check=True, capture_output=True, text=True)
 
 
-def command(scenario: Scenario, folder: Path, watched: list[str], gui: bool) -> list[str]:
-    """The SUMO command line of a run writing its outputs into ``folder``.
+def command(scenario: Scenario, folder: Path, watched: list[str],
+            gui: bool) -> tuple[list[str], list[str]]:
+    """The SUMO command line of a run writing its outputs into ``folder``, and what postcrash
+    added to the user's configuration (for ``sumo.log``).
 
-    ``watched`` are the vehicles that may be struck: each carries an SSM device, whose range
-    covers the vehicles around it. The command is the same with and without the impact, so a
-    baseline and an impact run are the same simulation up to the impact.
+    With ``sumo.config`` SUMO reads the user's configuration; the ``[sumo]`` keys given
+    override it, ``sumo.args`` follow, and postcrash adds only its outputs and the collision
+    action (and the sublane model where asked). ``watched`` are the vehicles that may be
+    struck: each carries an SSM device, whose range covers the vehicles around it. The command
+    is the same with and without the impact, so a baseline and an impact run are the same
+    simulation up to the impact.
     """
     s = scenario.sumo
-    cmd = [
-        binary("sumo-gui" if gui else "sumo"),
-        "--net-file", s.network,
-        "--route-files", ",".join([s.routes] if isinstance(s.routes, str) else s.routes),
-        "--step-length", repr(s.step_length),
-        "--lateral-resolution", repr(s.lateral_resolution),
-        "--seed", str(s.seed),
-        "--scale", repr(s.scale),
-        "--end", repr(s.end),
+    given = s.model_fields_set
+    own = s.config is None  # postcrash's network and routes: its defaults for the rest
+    cmd = [binary("sumo-gui" if gui else "sumo")]
+    if not own:
+        cmd += ["--configuration-file", s.config]
+    settings = [
+        ("--net-file", s.network, "network" in given),
+        ("--route-files", ",".join(s.route_files), "routes" in given),
+        ("--step-length", repr(s.step), "step_length" in given),
+        ("--lateral-resolution",
+         repr(s.lateral_resolution or DEFAULT_LATERAL_RESOLUTION_M), "lateral_resolution" in given),
+        ("--seed", str(s.seed if s.seed is not None else DEFAULT_SEED), "seed" in given),
+        ("--scale", repr(s.scale or 1.0), "scale" in given),
+        ("--end", repr(s.end_s) if s.end_s is not None else None, "end" in given),
+    ]
+    for option, value, asked in settings:
+        if value is not None and (own or asked):
+            cmd += [option, value]
+    overridden = cmd[3 if not own else 1:]
+    added = [
         # A moved vehicle's collisions are only detected with "warn" ("none" disables them).
         "--collision.action", "warn",
         "--collision.check-junctions", "true",
@@ -69,9 +91,19 @@ def command(scenario: Scenario, folder: Path, watched: list[str], gui: bool) -> 
         "--no-step-log", "true",
         "--duration-log.disable", "true",
     ]
+    cmd += [*added, *s.args]
     if gui:
         cmd += ["--start", "true", "--quit-on-end", "true"]
-    return cmd
+    if own:
+        return cmd, []
+    notes = [f"postcrash: configuration {s.config}"]
+    if overridden:
+        notes.append("postcrash: the scenario's [sumo] keys override: " + " ".join(overridden))
+    # The run folder is written under a temporary name: its outputs by their names in it.
+    notes.append("postcrash: added " + " ".join(added).replace(f"{folder}{os.sep}", ""))
+    if s.args:
+        notes.append("postcrash: sumo.args: " + " ".join(s.args))
+    return cmd, notes
 
 
 def start(scenario: Scenario, folder: Path, watched: list[str], source: str) -> ModuleType:
@@ -85,5 +117,12 @@ def start(scenario: Scenario, folder: Path, watched: list[str], source: str) -> 
         import traci as sim
     else:
         import libsumo as sim
-    sim.start(command(scenario, folder, watched, s.gui))
+    cmd, notes = command(scenario, folder, watched, s.gui)
+    try:
+        sim.start(cmd)
+    except (sim.TraCIException, FatalTraCIError) as e:
+        raise InputError(f"{source}: SUMO did not start with this [sumo] section: {e} (see "
+                         f"its log: {folder / 'sumo.log'})") from None
+    for note in notes:
+        sim.simulation.writeMessage(note)
     return sim

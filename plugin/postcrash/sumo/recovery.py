@@ -1,0 +1,412 @@
+"""A recovery inside a SUMO simulation: a ``traci.StepListener`` that, at the impact, takes
+the struck vehicle from SUMO, drives it with the model and writes its pose back every SUMO
+step, so that the traffic around it reacts (DESIGN §7). ``attach`` adds one to a simulation
+the user runs (libsumo, traci or a labelled TraCI connection); ``postcrash run`` uses the same.
+
+SUMO's clock (DESIGN §2, §6): after the ``simulationStep()`` that moves ``getTime()`` to
+T + Δt, TraCI reports the state that SUMO's outputs label T; a ``moveToXY`` takes effect in the
+next step. So an impact at T starts from the state read right after that step, and the pose the
+model reaches k·Δt after the impact is what the outputs label T + k·Δt.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import traci.constants as tc
+from traci import StepListener
+from traci.exceptions import TraCIException
+
+from postcrash.contacts import ContactLog
+from postcrash.errors import InputError
+from postcrash.path import ReferencePath
+from postcrash.scenario import CollisionSection, Scenario, from_keywords
+from postcrash.sumo.frames import from_sumo, to_sumo
+from postcrash.sumo.route_path import route_path
+from postcrash.takeover import EgoState, Takeover
+
+STATUS_LEFT_ROAD = "left_road"
+STATUS_LEFT_NETWORK = "left_network"
+_UNBOUNDED_SPEED = 1e3  # m/s
+# The path reaches this far beyond where the ego would be at the end of the recovery at its
+# speed at the impact (a recovery law may speed it up).
+PATH_MARGIN_M = 200.0
+
+_NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
+                   tc.VAR_ACCELERATION]
+
+
+@dataclass
+class Neighbourhood:
+    """What the traffic around one ego does from the impact on."""
+
+    contacts: ContactLog = field(default_factory=ContactLog)
+    max_decel_mps2: float = 0.0
+
+    def observe(self, label: float, ego: tuple[float, float, float, float, float],
+                neighbours: dict, sumo_contacts: set[str]) -> None:
+        """One step: ego = (x, y, ψ, length, width) of its CG; neighbours as SUMO reports them."""
+        others = []
+        for vid, v in neighbours.items():
+            self.max_decel_mps2 = max(self.max_decel_mps2, -v[tc.VAR_ACCELERATION])
+            length = v[tc.VAR_LENGTH]
+            x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
+            others.append((vid, x, y, psi, length, v[tc.VAR_WIDTH]))
+        self.contacts.observe(label, ego, others, sumo_contacts)
+
+
+class EgoRun:
+    """One struck vehicle: the shared Takeover object plus SUMO's view of the vehicle."""
+
+    def __init__(self, sim, scenario: Scenario, event: CollisionSection, label: float,
+                 step_length: float) -> None:
+        self.sim, self.vid, self.event = sim, event.vehicle, event
+        self.impact_time = label
+        v = sim.vehicle
+        self.length, self.width = v.getLength(self.vid), v.getWidth(self.vid)
+        s = scenario.sumo
+        self.cg_to_front = s.cg_to_front if s.cg_to_front is not None else 0.5 * self.length
+        x, y, psi = from_sumo(*v.getPosition(self.vid), v.getAngle(self.vid), self.cg_to_front)
+        self.lane_at_impact = v.getLaneID(self.vid)
+        speed = v.getSpeed(self.vid)
+        # The ego's lane along its route for the whole recovery, and the road's edges beside it.
+        self.route = route_path(sim, self.vid, scenario.duration * speed + PATH_MARGIN_M)
+        self.reference = self.route.path
+        # The lanes of the edges the path runs along (what the run's plot draws).
+        edges = dict.fromkeys(sim.lane.getEdgeID(lane) for lane in self.route.lanes
+                              if not lane.startswith(":"))
+        self.road = [(sim.lane.getShape(lane), sim.lane.getWidth(lane)) for edge in edges
+                     for lane in (f"{edge}_{i}" for i in range(sim.edge.getLaneNumber(edge)))]
+        self.takeover = Takeover(
+            vehicle=scenario.vehicle.params(), model=scenario.model.name,
+            control=scenario.control.spec(),
+            start=EgoState(vx=speed, vy=event.vy0, wz=event.wz0, x=x, y=y, psi=psi),
+            substep=scenario.substep, log_interval=scenario.log_interval,
+            duration=scenario.duration, reference=self.reference,
+            thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed,
+            tyres=scenario.model.tyres)
+        self.speed_mode = v.getSpeedMode(self.vid)
+        self.lane_change_mode = v.getLaneChangeMode(self.vid)
+        self.max_speed = v.getMaxSpeed(self.vid)
+        v.setSpeedMode(self.vid, 0)
+        v.setLaneChangeMode(self.vid, 0)
+        # SUMO caps the speed it reports at the vehicle's top speed; the model is not bound by it.
+        v.setMaxSpeed(self.vid, _UNBOUNDED_SPEED)
+        self.neighbour_radius = s.neighbour_radius
+        v.subscribeContext(self.vid, tc.CMD_GET_VEHICLE_VARIABLE, s.neighbour_radius,
+                           _NEIGHBOUR_VARS)
+        self.step_length = step_length
+        self._traci_error = getattr(sim, "TraCIException", TraCIException)
+        self.handback = event.handback
+        self.driving = True  # postcrash drives it (until handback, or it leaves)
+        self.present = True  # still in the simulation
+        self.status: str | None = None
+        self.final_lane: str | None = None
+        self.neighbourhood = Neighbourhood()
+        self._lanes: dict[str, tuple[ReferencePath | None, bool]] = {}
+
+    def ego_pose(self) -> tuple[float, float, float]:
+        """The CG pose: the model's while it drives, SUMO's after the handback."""
+        if self.driving:
+            st = self.takeover.state
+            return st.x, st.y, st.psi
+        return from_sumo(*self.sim.vehicle.getPosition(self.vid),
+                         self.sim.vehicle.getAngle(self.vid), self.cg_to_front)
+
+    def observe(self, label: float, sumo_contacts: set[str]) -> None:
+        """After a SUMO step: the traffic around the ego, and whether it is still on the road."""
+        if not self.present:
+            return
+        if self.vid not in self.sim.vehicle.getIDList():
+            self._gone(STATUS_LEFT_NETWORK)
+            return
+        neighbours = dict(self.sim.vehicle.getContextSubscriptionResults(self.vid))
+        neighbours.pop(self.vid, None)
+        self.neighbourhood.observe(label, (*self.ego_pose(), self.length, self.width),
+                                   neighbours, sumo_contacts)
+        if self.driving:
+            st = self.takeover.state
+            if self.route.off_road(st.x, st.y, st.psi):
+                self._gone(STATUS_LEFT_ROAD)
+            elif self._past_a_dead_end(st.x, st.y):
+                self._gone(STATUS_LEFT_NETWORK)
+
+    def _past_a_dead_end(self, x: float, y: float) -> bool:
+        """SUMO keeps a moved vehicle on its last lane wherever it is put, so the end of the
+        network is ours to see: the CG past the end of a lane that leads nowhere."""
+        lane = self.sim.vehicle.getLaneID(self.vid)
+        if lane not in self._lanes:
+            shape = ReferencePath(self.sim.lane.getShape(lane)) if lane else None
+            leads_on = bool(lane) and bool(self.sim.lane.getLinks(lane))
+            self._lanes[lane] = (shape, leads_on)
+        shape, leads_on = self._lanes[lane]
+        if shape is None:
+            return True
+        return not leads_on and shape.station(x, y) > shape.length
+
+    def drive(self) -> None:
+        """Advance the model by one SUMO step and place the ego for the next one."""
+        if not self.driving:
+            return
+        if self.handback and self.takeover.finished:
+            self._hand_back()
+            return
+        vx_before = self.takeover.state.vx
+        st = self.takeover.advance(self.step_length)
+        xf, yf, angle = to_sumo(st.x, st.y, st.psi, self.cg_to_front)
+        try:
+            # keepRoute=2: exactly here, off-lane too; the route is kept where possible.
+            self.sim.vehicle.moveToXY(self.vid, "", -1, xf, yf, angle, keepRoute=2)
+            # moveToXY leaves SUMO's speed of the vehicle as it was; its followers brake for
+            # the speed SUMO reports, so report the model's (along the vehicle's heading).
+            self.sim.vehicle.setPreviousSpeed(self.vid, max(0.0, st.vx),
+                                              (st.vx - vx_before) / self.step_length)
+        except self._traci_error:
+            self._gone(STATUS_LEFT_NETWORK)
+
+    def _hand_back(self) -> None:
+        """SUMO drives again, in the lane the ego is in, from its speed."""
+        v = self.sim.vehicle
+        self.final_lane = v.getLaneID(self.vid)
+        speed = max(0.0, self.takeover.state.vx)
+        # The recovery law's force pulse may have taken it past its type's top speed; SUMO would
+        # brake hard down to it in one step. It keeps the speed it has.
+        v.setMaxSpeed(self.vid, max(self.max_speed, speed))
+        v.setPreviousSpeed(self.vid, speed)
+        v.setSpeedMode(self.vid, self.speed_mode)
+        v.setLaneChangeMode(self.vid, self.lane_change_mode)
+        v.setSpeed(self.vid, -1.0)
+        self.driving = False
+
+    def _gone(self, status: str) -> None:
+        self.status = status
+        self.driving = False
+        self.present = False
+        if self.vid in self.sim.vehicle.getIDList():
+            # Off the road it is out of the traffic: take it out of SUMO (and its subscription,
+            # which SUMO would otherwise fail to serve next step).
+            self.final_lane = self.sim.vehicle.getLaneID(self.vid)
+            self.sim.vehicle.unsubscribeContext(self.vid, tc.CMD_GET_VEHICLE_VARIABLE,
+                                                self.neighbour_radius)
+            self.sim.vehicle.remove(self.vid)
+
+    def finish(self) -> None:
+        """At the end of the simulation, before SUMO closes: the lane the ego ends in."""
+        if self.final_lane is None and self.present:
+            self.final_lane = self.sim.vehicle.getLaneID(self.vid)
+
+    def metrics(self, ssm_min_ttc: float | None = None) -> dict[str, object]:
+        record = self.takeover.metrics()
+        if self.status is not None:
+            record["status"] = self.status
+        n = self.neighbourhood
+        record.update({
+            "vehicle": self.vid,
+            "impact_time_s": self.impact_time,
+            "vx0_mps": self.takeover.start.vx,
+            "lane_at_impact": self.lane_at_impact,
+            "lane_at_end": self.final_lane,
+            # The lane at the impact, or where it leads along the route (DESIGN §2).
+            "back_in_original_lane": self.final_lane in self.route.lanes,
+            **n.contacts.record(),
+            "min_ttc_s": ssm_min_ttc,
+            "max_neighbour_decel_mps2": n.max_decel_mps2,
+        })
+        return record
+
+
+class Recovery(StepListener):
+    """One struck vehicle's recovery, driven by the simulation's own steps: a
+    ``traci.StepListener``. Until the impact it waits; at the impact it takes the vehicle from
+    SUMO; every step after it reads SUMO and writes the model's pose back; at the end of the
+    recovery it hands the vehicle back to SUMO and leaves the simulation's listeners.
+    ``finished``, ``metrics()`` (the record of ``metrics.json``) and ``trajectory()`` (the
+    columns of ``trajectory.parquet``) give the results."""
+
+    def __init__(self, sim, scenario: Scenario, event: CollisionSection, source: str,
+                 route_files: list[str] = ()) -> None:
+        self.sim, self.scenario, self.event, self.source = sim, scenario, event, source
+        self.vehicle, self.time = event.vehicle, event.time
+        self._dt = sim.simulation.getDeltaT()
+        self._route_files = list(route_files)
+        self._arrived: dict[str, float] = {}
+        self._label: float | None = None
+        self.run: EgoRun | None = None
+        self.min_ttc_s: float | None = None  # from SUMO's SSM output, when the run has one
+        self.end_time: float | None = None  # when the recovery finished
+        self._listening = True
+
+    @property
+    def started(self) -> bool:
+        return self.run is not None
+
+    @property
+    def finished(self) -> bool:
+        """The recovery is over: handed back to SUMO, or the vehicle left the road or the
+        network (without a handback: the recovery's duration is over, postcrash drives on)."""
+        run = self.run
+        if run is None:
+            return False
+        return not run.driving or (not run.handback and run.takeover.finished)
+
+    def step(self, t: float = 0.0) -> bool:
+        """After each ``simulationStep()``: whether to stay among the simulation's listeners."""
+        label = _label(self.sim, self._dt)
+        if self._label is not None and label > self._label + 1.5 * self._dt and (
+                self.run is not None or label > self.time + 0.5 * self._dt):
+            raise RuntimeError(
+                f"{self.source}: the simulation went from {self._label:g} s to {label:g} s in "
+                f"one simulationStep() call, past the recovery of {self.vehicle!r} (impact at "
+                f"{self.time:g} s): call simulationStep() without a target time while a "
+                "recovery runs, so that postcrash places the vehicle every step")
+        self._label = label
+        if self.run is None:
+            if self.vehicle in self.sim.simulation.getArrivedIDList():
+                self._arrived.setdefault(self.vehicle, label)
+            if label < self.time - 0.5 * self._dt:
+                return True
+            if self.vehicle not in self.sim.vehicle.getIDList():
+                raise InputError(self.absent())
+            self.run = EgoRun(self.sim, self.scenario, self.event, label, self._dt)
+        else:
+            self.run.observe(label, _sumo_contacts(self.sim, self.vehicle))
+        self.run.drive()
+        if self.finished and not self.run.driving:
+            self.run.finish()
+            self.end_time = label
+            self._listening = False  # the simulation drops the listener on this answer
+            return False
+        return True
+
+    def close(self) -> None:
+        """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
+        out of the simulation's listeners."""
+        if self.run is not None and self.end_time is None:
+            self.run.finish()
+            self.end_time = self._label
+        if self._listening:
+            self._listening = False
+            self.sim.removeStepListener(self.getID())
+
+    def metrics(self) -> dict[str, object]:
+        """The recovery's record, as ``metrics.json`` has it."""
+        if self.run is None:
+            raise RuntimeError(f"{self.source}: the recovery of {self.vehicle!r} has not "
+                               f"started: its impact is at {self.time:g} s")
+        return self.run.metrics(self.min_ttc_s)
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The recovery's log, the columns of ``trajectory.parquet``."""
+        if self.run is None:
+            raise RuntimeError(f"{self.source}: the recovery of {self.vehicle!r} has not "
+                               f"started: its impact is at {self.time:g} s")
+        from postcrash.runner import TRAJECTORY_COLUMNS
+
+        tr = self.run.takeover.trajectory()
+        return {name: tr[name] for name in TRAJECTORY_COLUMNS}
+
+    def absent(self) -> str:
+        """Why the vehicle to strike is not there at the impact time, for the error message."""
+        vid, t = self.vehicle, self.time
+        where = f"{self.source}: collision.vehicle = {vid!r}: expected a vehicle driving at {t:g} s"
+        if vid in self._arrived:
+            return f"{where}; it arrived at {self._arrived[vid]:g} s"
+        departs = _route_vehicles(self._route_files)
+        if vid in departs or vid in self.sim.simulation.getPendingVehicles():
+            depart = departs.get(vid)
+            return (f"{where}; it has not departed yet"
+                    + (f" (depart = {depart})" if depart is not None
+                       else " (insertion delayed)"))
+        known = sorted(set(departs) | set(self.sim.vehicle.getIDList()))
+        close = difflib.get_close_matches(vid, known, n=3)
+        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+        among = "the routes" if self._route_files else "the simulation"
+        return f"{where}; there is no such vehicle in {among}{hint}"
+
+
+ATTACH = "postcrash.sumo.attach"
+
+
+def attach(sim, ego: str, time: float, **scenario: Any) -> Recovery:
+    """Recover SUMO vehicle ``ego`` from an impact at simulation time ``time``, inside the
+    caller's own simulation loop: a ``traci.StepListener`` added to ``sim`` (the ``libsumo``
+    module, the ``traci`` module or a labelled TraCI connection), driven by the caller's
+    ``simulationStep()`` calls.
+
+    Every other scenario key is a keyword with the names, defaults and validation of a
+    scenario file: top-level keys as they are (``duration=20.0``), sections as dicts
+    (``collision={"vy0": 2.0, "wz0": 0.1}``, ``control={"kind": "feedback"}``,
+    ``vehicle={...}``, ``model={...}``, ``metrics={...}``, ``sumo={"cg_to_front": ...}``).
+    Bad keywords raise ``postcrash.errors.InputError`` naming the key; an impact time in the
+    past or off the simulation's steps too. A vehicle that is not there at ``time`` raises it
+    from that step's ``simulationStep()``.
+    """
+    recovery = _recovery(sim, ego, time, scenario)
+    if sim.addStepListener(recovery) is None:
+        raise RuntimeError(f"{ATTACH}: {sim!r} did not take the recovery as a step listener")
+    return recovery
+
+
+def _recovery(sim, ego: str, time: float, keywords: dict[str, Any]) -> Recovery:
+    for key in ("backend", "name"):
+        if key in keywords:
+            raise InputError(f"{ATTACH}: {key} = {keywords[key]!r}: not a keyword of attach "
+                             "(it runs in the SUMO simulation it is given)")
+    collision = keywords.get("collision", {})
+    if not isinstance(collision, dict):
+        raise InputError(f"{ATTACH}: collision = {collision!r}: expected a dict of the "
+                         "[collision] keys (one vehicle; attach once for each)")
+    for key in ("vehicle", "time"):
+        if key in collision:
+            raise InputError(f"{ATTACH}: collision.{key} = {collision[key]!r}: given as "
+                             f"attach's {'ego' if key == 'vehicle' else 'time'} argument")
+    if not isinstance(ego, str):
+        raise InputError(f"{ATTACH}: ego = {ego!r}: expected a SUMO vehicle id (a string)")
+    if isinstance(time, bool) or not isinstance(time, int | float) or not math.isfinite(time):
+        raise InputError(f"{ATTACH}: time = {time!r}: expected the impact's simulation time "
+                         "in seconds")
+    dt = sim.simulation.getDeltaT()
+    now = sim.simulation.getTime()  # the next step's state is labelled with it
+    if time < now - 0.5 * dt:
+        raise InputError(f"{ATTACH}: time = {time:g}: expected a time not in the past (the "
+                         f"simulation is at {now:g} s)")
+    n = (time - now) / dt
+    if abs(n - round(n)) > 1e-6:
+        raise InputError(f"{ATTACH}: time = {time:g}: expected a time on the simulation's "
+                         f"steps ({now:g} s + a whole number of {dt:g} s)")
+    data = {**keywords, "backend": "sumo", "name": f"attach-{ego}",
+            "sumo": keywords.get("sumo", {}),
+            "collision": {**collision, "vehicle": ego, "time": float(time)}}
+    scenario = from_keywords(data, ATTACH, attached=True, step_length=dt)
+    return Recovery(sim, scenario, scenario.collision, ATTACH)
+
+
+def _label(sim, dt: float) -> float:
+    """The time SUMO's outputs give the state now reported, on the grid of steps."""
+    return round(round((sim.simulation.getTime() - dt) / dt) * dt, 9)
+
+
+def _sumo_contacts(sim, vid: str) -> set[str]:
+    """SUMO's own collisions this step: the vehicle's partners."""
+    partners: set[str] = set()
+    for c in sim.simulation.getCollisions():
+        if c.collider == vid:
+            partners.add(c.victim)
+        if c.victim == vid:
+            partners.add(c.collider)
+    return partners
+
+
+def _route_vehicles(route_files: list[str]) -> dict[str, str]:
+    """Vehicles and trips in the route files, with their depart times."""
+    found: dict[str, str] = {}
+    for path in route_files:
+        for element in ET.parse(path).getroot().iter():
+            if element.tag in ("vehicle", "trip") and "id" in element.attrib:
+                found[element.attrib["id"]] = element.attrib.get("depart", "?")
+    return found
