@@ -90,7 +90,7 @@ def plot_convergence(history: Sequence[float], cost_start: float, duration: floa
     _save(fig, path)
 
 
-def _offset(polyline: np.ndarray, distance: float) -> np.ndarray:
+def offset_polyline(polyline: np.ndarray, distance: float) -> np.ndarray:
     """The polyline moved ``distance`` to its left (a lane edge from its centreline)."""
     seg = np.diff(polyline, axis=0)
     normal = np.column_stack([-seg[:, 1], seg[:, 0]]) / np.hypot(*seg.T)[:, None]
@@ -122,7 +122,7 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
         centre = np.asarray(shape, dtype=float)
         ax.plot(*centre.T, color="0.75", lw=0.8, ls="--")
         for side in (-0.5, 0.5):
-            ax.plot(*_offset(centre, side * width).T, color="0.4", lw=0.6)
+            ax.plot(*offset_polyline(centre, side * width).T, color="0.4", lw=0.6)
     for run in runs:
         tr = run.takeover.trajectory()
         t0, t1 = run.impact_time, run.impact_time + float(tr["t"][-1])
