@@ -30,7 +30,11 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("scenario", type=Path)
     check.add_argument("--set", dest="sets", **sets)
 
-    video = sub.add_parser("video", help="record a highway-env scenario as an MP4, headless")
+    video = sub.add_parser(
+        "video", help="record a SUMO or highway-env scenario as an MP4, headless",
+        description="Record a scenario as an MP4, headless. highway-env: the whole episode, a "
+        "frame every simulation step. SUMO: a top-down view following the struck vehicle from "
+        "5 s before its impact to 2 s after its recovery, a frame every SUMO step.")
     video.add_argument("scenario", type=Path)
     video.add_argument("-o", "--output", type=Path, required=True, help="the .mp4 to write")
     video.add_argument("--set", dest="sets", **sets)
@@ -115,15 +119,20 @@ def _dispatch(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.command == "video":
         scenario = load_scenario(args.scenario, args.sets)
-        if scenario.backend != "highway":
+        if scenario.backend not in ("sumo", "highway"):
             raise InputError(f"{args.scenario}: backend = {scenario.backend!r}: expected "
-                             "'highway' (videos are of highway-env scenarios)")
+                             "'sumo' or 'highway' (the model backend has no traffic to show)")
         if args.output.suffix != ".mp4":
             raise InputError(f"-o {args.output}: expected a file name ending in .mp4")
-        from postcrash.highway.run import record_video
-
         args.output.parent.mkdir(parents=True, exist_ok=True)
-        frames, seconds = record_video(scenario, args.output)
+        if scenario.backend == "sumo":
+            from postcrash.sumo.video import record_sumo_video
+
+            frames, seconds = record_sumo_video(scenario, args.output, str(args.scenario))
+        else:
+            from postcrash.highway.run import record_video
+
+            frames, seconds = record_video(scenario, args.output)
         print(f"{scenario.name}: {frames} frames, {seconds:.1f} s -> {args.output}")
         return EXIT_OK
     if args.command == "batch":

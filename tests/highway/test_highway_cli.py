@@ -50,9 +50,9 @@ def test_video_shows_the_whole_episode(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.mp4")]
 
 
-def test_video_needs_a_highway_scenario(tmp_path):
+def test_video_needs_a_host_scenario(tmp_path):
     r = run_cli("video", SCENARIOS / "paper_case1_generalized.toml", "-o", tmp_path / "x.mp4")
-    assert r.returncode == 2 and "expected 'highway'" in r.stderr
+    assert r.returncode == 2 and "expected 'sumo' or 'highway'" in r.stderr
     r = run_cli("video", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "x.avi")
     assert r.returncode == 2 and ".mp4" in r.stderr
     assert list(tmp_path.iterdir()) == []
