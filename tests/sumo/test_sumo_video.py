@@ -12,7 +12,7 @@ from postcrash.runner import model_takeover
 from postcrash.scenario import load_scenario
 from postcrash.sumo import video
 from postcrash.sumo.host import netconvert
-from postcrash.sumo.video import EGO, ROAD, render_video
+from postcrash.sumo.video import EGO, EGO_EDGE_POSTCRASH, ROAD, render_video
 
 from ..conftest import SCENARIOS, run_cli
 from .conftest import ROUTES
@@ -150,6 +150,12 @@ def handmade(request, tmp_path_factory):
     return folder
 
 
+def outlined(frame):
+    """Whether the ego has postcrash's yellow outline (or the impact's yellow marker is in view:
+    it is out of view 1.6 s after the impact, at 30 m/s)."""
+    return near(frame[ROWS], EGO_EDGE_POSTCRASH, 40).sum() > 300
+
+
 def test_render_video_puts_the_ego_where_the_fcd_says(handmade, tmp_path):
     target = tmp_path / "v.mp4"
     frames_n, seconds = render_video(handmade, handmade / "n.net.xml", target, ego="ego",
@@ -164,14 +170,24 @@ def test_render_video_puts_the_ego_where_the_fcd_says(handmade, tmp_path):
     for k, frame in enumerate(decoded):
         check_frame(frame)
         offset, px_per_m = measure(frame)
-        expected = float(lateral(np.array([(k // 2) * STEP_S]))[0])
+        t = (k // 2) * STEP_S
+        expected = float(lateral(np.array([t]))[0])
         assert offset == pytest.approx(expected, abs=0.15), f"frame {k}"
+        assert outlined(frame) == (IMPACT_S <= t <= IMPACT_S + DURATION_S + 1e-9), f"frame {k}"
         offsets.append(offset)
         if k == 0:
             # The truck, 12 m x 2.5 m from its vType, 10 m ahead: its length in pixels.
             cols = np.flatnonzero(near(frame[ROWS], video.TRAFFIC, 40).any(axis=0))
             assert (cols.max() - cols.min()) / px_per_m == pytest.approx(12.0, abs=0.5)
     assert max(offsets) == pytest.approx(PEAK_M, abs=0.15)
+
+
+def test_a_baseline_has_no_impact_and_no_postcrash(handmade, tmp_path):
+    target = tmp_path / "v.mp4"
+    render_video(handmade, handmade / "n.net.xml", target, ego="ego", impact_time=IMPACT_S,
+                 duration=DURATION_S, step_length=STEP_S, struck=False)
+    _, decoded = frames(target)
+    assert not any(outlined(frame) for frame in decoded)
 
 
 def test_render_video_refuses_an_absent_ego_and_writes_nothing(handmade, tmp_path):

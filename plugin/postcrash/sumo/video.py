@@ -401,11 +401,12 @@ def _overlay(title: str, ego: str, struck: bool, contacts: bool,
     fig.text(0.008, 0.975, title, color="w", fontsize=13, fontweight="bold", va="top",
              ha="left", bbox=box)
     handles = [Patch(facecolor=_rgb(EGO), edgecolor=_rgb(EGO_EDGE_SUMO),
-                     label=f"{ego}: SUMO drives"),
-               Patch(facecolor=_rgb(EGO), edgecolor=_rgb(EGO_EDGE_POSTCRASH), linewidth=2.5,
-                     label=f"{ego}: postcrash drives"),
-               Patch(facecolor=_rgb(TRAFFIC), edgecolor=_rgb(TRAFFIC_EDGE), label="traffic"),
-               Line2D([], [], color=_rgb(TRAIL), lw=2.0, label=f"{ego}'s path")]
+                     label=f"{ego}: SUMO drives")]
+    if struck:
+        handles.append(Patch(facecolor=_rgb(EGO), edgecolor=_rgb(EGO_EDGE_POSTCRASH),
+                             linewidth=2.5, label=f"{ego}: postcrash drives"))
+    handles += [Patch(facecolor=_rgb(TRAFFIC), edgecolor=_rgb(TRAFFIC_EDGE), label="traffic"),
+                Line2D([], [], color=_rgb(TRAIL), lw=2.0, label=f"{ego}'s path")]
     if struck:
         handles.append(Line2D([], [], marker="X", color=_rgb(IMPACT), mec="k", ls="none",
                               label="impact"))
