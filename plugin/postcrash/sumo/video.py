@@ -499,13 +499,12 @@ def _readout(lateral: tuple[np.ndarray, np.ndarray] | None, since: float) -> str
 
 
 def _network(scenario: Scenario) -> Path:
-    """The scenario's SUMO network (.net.xml)."""
-    return Path(scenario.sumo.network)
+    """The scenario's SUMO network (.net.xml): its own, or its configuration's."""
+    return Path(scenario.sumo.net_file)
 
 
 def _routes(scenario: Scenario) -> list[Path]:
-    routes = scenario.sumo.routes
-    return [Path(p) for p in ([routes] if isinstance(routes, str) else routes)]
+    return [Path(p) for p in scenario.sumo.route_files]
 
 
 def record_sumo_video(scenario: Scenario, target: Path, source: str = "scenario"
@@ -530,5 +529,5 @@ def record_sumo_video(scenario: Scenario, target: Path, source: str = "scenario"
             ego, impact_time = first.vehicle, first.time
         return render_video(folder, _network(scenario), target, ego=ego,
                             impact_time=impact_time, duration=scenario.duration,
-                            step_length=scenario.sumo.step_length, title=scenario.name,
+                            step_length=scenario.sumo.step, title=scenario.name,
                             routes=_routes(scenario), struck=struck)
