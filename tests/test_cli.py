@@ -114,3 +114,40 @@ def test_a_diverging_run_completes_with_its_status_and_message(cli, tmp_path):
     table = pq.read_table(out / "trajectory.parquet")
     for name in table.column_names:
         assert np.all(np.isfinite(table.column(name).to_numpy())), name
+
+
+def test_a_run_of_billions_of_substeps_is_refused_with_the_reason(cli, tmp_path):
+    r = cli("run", CASE1, "-o", tmp_path / "out", "--set", "substep=1e-9")
+    assert r.returncode == 2
+    message = r.stderr.strip().splitlines()[-1]
+    assert "substep = 1e-09: expected a run of at most 1e+09 sub-steps" in message
+    assert "is 2e+10, about" in message and "min of RK4" in message
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_long_run_reports_progress_and_runs_the_same(monkeypatch):
+    from postcrash import runner
+    from postcrash.scenario import load_scenario
+
+    scenario = load_scenario(CASE1)
+    whole = runner.run_scenario(scenario)
+    heard = []
+    monkeypatch.setattr(runner, "PROGRESS_SUBSTEPS", 0)
+    chunked = runner.run_scenario(scenario, progress=lambda *a: heard.append(a))
+    assert len(heard) == 20 and heard[-1][:2] == (pytest.approx(20.0), 20.0)
+    assert all(left >= 0.0 for _, _, left in heard)
+    assert [t for t, _, _ in heard] == sorted(t for t, _, _ in heard)
+    for name, column in whole.trajectory.items():
+        assert np.array_equal(column, chunked.trajectory[name]), name
+
+
+def test_the_first_run_says_it_compiles(monkeypatch, tmp_path, capsys):
+    from postcrash.cli import _say_if_compiling
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    _say_if_compiling()
+    assert "compiling its kernels for this install, once" in capsys.readouterr().err
+    (tmp_path / "cache" / "postcrash").mkdir(parents=True)
+    (tmp_path / "cache" / "postcrash" / "integrate.run_steps-1.py311.nbi").write_bytes(b"")
+    _say_if_compiling()
+    assert capsys.readouterr().err == ""

@@ -101,6 +101,32 @@ def _summary(name: str, m: dict) -> str:
     return text + f", status {m['status']}"
 
 
+def _say_if_compiling() -> None:
+    """The first run after an install compiles the kernels (numba caches them): say so once,
+    rather than sit silent for a minute."""
+    import os
+
+    cache = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
+    if cache.name and not (cache.is_dir() and any(cache.rglob("*.nbi"))):
+        print("postcrash: compiling its kernels for this install, once (a minute or two; "
+              "later runs start in seconds)", file=sys.stderr, flush=True)
+
+
+_PROGRESS_EVERY_S = 5.0
+_last_progress = [float("-inf")]
+
+
+def _progress(t: float, duration: float, left_s: float) -> None:
+    """A long run's progress line, every few seconds."""
+    import time
+
+    now = time.monotonic()
+    if now - _last_progress[0] >= _PROGRESS_EVERY_S:
+        _last_progress[0] = now
+        print(f"postcrash: {t:.4g} of {duration:g} s simulated, about {left_s:.0f} s left",
+              file=sys.stderr, flush=True)
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     # Imported here so that `postcrash --help` and bad usage answer without compiling kernels.
     from postcrash.scenario import load_scenario
@@ -114,10 +140,12 @@ def _dispatch(args: argparse.Namespace) -> int:
         from postcrash.runner import run_to
 
         scenario = load_scenario(args.scenario, args.sets)
-        result = run_to(scenario, args.output, str(args.scenario))
+        _say_if_compiling()
+        result = run_to(scenario, args.output, str(args.scenario), _progress)
         print(_summary(scenario.name, result.metrics) + f" -> {args.output}")
         return EXIT_OK
     if args.command == "video":
+        _say_if_compiling()
         scenario = load_scenario(args.scenario, args.sets)
         if scenario.backend not in ("sumo", "highway"):
             raise InputError(f"{args.scenario}: backend = {scenario.backend!r}: expected "
@@ -136,6 +164,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"{scenario.name}: {frames} frames, {seconds:.1f} s -> {args.output}")
         return EXIT_OK
     if args.command == "batch":
+        _say_if_compiling()
         from postcrash.batch import run_batch
         from postcrash.batch.report import group_lines
 
@@ -148,6 +177,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             print(f"  {line}")
         return EXIT_OK
     if args.command == "tune":
+        _say_if_compiling()
         from postcrash.control.tune import control_toml
         from postcrash.outputs import output_dir, write_json
         from postcrash.plots import plot_convergence
@@ -176,6 +206,7 @@ def _dispatch(args: argparse.Namespace) -> int:
               + f" -> {args.output}")
         return EXIT_OK
     if args.command == "paper":
+        _say_if_compiling()
         from postcrash.paper import reproduce
 
         for result in reproduce(args.output):

@@ -3,6 +3,7 @@ paper reproduction and the batch runner all come here)."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -66,17 +67,40 @@ def _columns(takeover: Takeover) -> dict[str, np.ndarray]:
 
 
 def run_scenario(scenario: Scenario, folder: Path | None = None,
-                 source: str = "scenario") -> RunResult:
+                 source: str = "scenario", progress=None) -> RunResult:
     """Run a scenario. Host backends write their own outputs into ``folder`` as they run;
-    ``source`` names the scenario file in error messages."""
+    ``source`` names the scenario file in error messages; ``progress(t, duration, left_s)``
+    hears from a long model run."""
     if scenario.backend == "sumo":
         return _run_sumo(scenario, folder, source)
     if scenario.backend == "highway":
         return _run_highway(scenario)
     takeover = model_takeover(scenario)
-    takeover.advance(scenario.duration)
+    _advance(takeover, scenario, progress)
     return RunResult(scenario, takeover.metrics(), _columns(takeover),
                      control=takeover.control)
+
+
+# A model run of more sub-steps than this reports its progress (some seconds of RK4).
+PROGRESS_SUBSTEPS = 5e7
+_PROGRESS_CHUNKS = 20
+
+
+def _advance(takeover: Takeover, scenario: Scenario, progress) -> None:
+    """The whole recovery; a long one in chunks, calling ``progress(t, duration, left_s)``
+    after each with an estimate of the wall time left."""
+    steps = scenario.duration / scenario.substep
+    if progress is None or steps <= PROGRESS_SUBSTEPS:
+        takeover.advance(scenario.duration)
+        return
+    logs = round(scenario.duration / scenario.log_interval)
+    chunk = max(1, logs // _PROGRESS_CHUNKS) * scenario.log_interval
+    start = time.perf_counter()
+    while not takeover.finished:
+        takeover.advance(min(chunk, scenario.duration - takeover.t))
+        done = takeover.t / scenario.duration
+        elapsed = time.perf_counter() - start
+        progress(takeover.t, scenario.duration, elapsed * (1.0 - done) / max(done, 1e-12))
 
 
 def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
@@ -128,9 +152,10 @@ def write_run(result: RunResult, folder: Path) -> None:
     })
 
 
-def run_to(scenario: Scenario, target: Path, source: str = "scenario") -> RunResult:
+def run_to(scenario: Scenario, target: Path, source: str = "scenario",
+           progress=None) -> RunResult:
     """Run and write the run folder at ``target``, all or nothing."""
     with output_dir(target) as folder:
-        result = run_scenario(scenario, folder, source)
+        result = run_scenario(scenario, folder, source, progress)
         write_run(result, folder)
     return result

@@ -353,6 +353,13 @@ class Scenario(_Section):
         if not _whole(self.duration, self.log_interval):
             raise ValueError(f"duration|{self.duration}|a whole number of log intervals "
                              f"({self.log_interval} s)")
+        steps = self.duration / self.substep
+        if steps > MAX_SUBSTEPS:
+            raise ValueError(f"substep|{self.substep}|a run of at most {MAX_SUBSTEPS:.0e} "
+                             f"sub-steps: duration {self.duration} s at substep {self.substep} "
+                             f"s is {steps:.3g}, about {steps / SUBSTEPS_A_SECOND / 60:.3g} min "
+                             f"of RK4 at {SUBSTEPS_A_SECOND:.0e} sub-steps a second (a "
+                             f"substep of at least {self.duration / MAX_SUBSTEPS:.2g} s)")
         log_bytes = (self.duration / self.log_interval + 1.0) * _LOG_BYTES_A_ROW
         if log_bytes > _MEMORY_SHARE * _physical_memory():
             raise ValueError(f"duration|{self.duration}|a run whose log fits in memory: "
@@ -421,6 +428,10 @@ class Scenario(_Section):
                 raise ValueError(f"{key}.vehicle|{event.vehicle!r}|one impact per vehicle")
             seen.add(event.vehicle)
 
+
+# A run longer than this many RK4 sub-steps is a mistake (20 s at 1e-9 s, say): refused.
+MAX_SUBSTEPS = 1e9
+SUBSTEPS_A_SECOND = 7e6  # one run's RK4 sub-steps a second on one core (measured, 2026-12)
 
 # A run's log and the trajectory and metrics made from it: about 30 float64 columns a row.
 _LOG_BYTES_A_ROW = 30 * 8
