@@ -1,4 +1,5 @@
 import json
+import sys
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -148,6 +149,7 @@ def test_the_first_run_says_it_compiles(monkeypatch, tmp_path, capsys):
     _say_if_compiling()
     assert "compiling its kernels for this install, once" in capsys.readouterr().err
     (tmp_path / "cache" / "postcrash").mkdir(parents=True)
-    (tmp_path / "cache" / "postcrash" / "integrate.run_steps-1.py311.nbi").write_bytes(b"")
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    (tmp_path / "cache" / "postcrash" / f"integrate.run_steps-1.{tag}.nbi").write_bytes(b"")
     _say_if_compiling()
     assert capsys.readouterr().err == ""

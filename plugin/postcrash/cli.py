@@ -107,7 +107,8 @@ def _say_if_compiling() -> None:
     import os
 
     cache = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
-    if cache.name and not (cache.is_dir() and any(cache.rglob("*.nbi"))):
+    mine = f"*.py{sys.version_info.major}{sys.version_info.minor}.nbi"  # numba's index files
+    if cache.name and not (cache.is_dir() and any(cache.rglob(mine))):
         print("postcrash: compiling its kernels for this install, once (a minute or two; "
               "later runs start in seconds)", file=sys.stderr, flush=True)
 
