@@ -6,7 +6,8 @@ from pathlib import Path
 
 # Modules no compiled function imports: editing them leaves the kernels' cache valid.
 _NOT_IN_KERNELS = {"sumo", "highway", "batch", "cli.py", "plots.py", "runner.py", "outputs.py",
-                   "scenario.py", "paper.py", "__main__.py", "errors.py", "contacts.py"}
+                   "scenario.py", "paper.py", "__main__.py", "errors.py", "contacts.py",
+                   "impact.py"}
 
 
 def _numba_cache_dir() -> None:
