@@ -90,6 +90,24 @@ class Impact:
     def impulse_ns(self) -> float:
         return float(np.hypot(*self.impulse))
 
+    @property
+    def contact_kind(self) -> str:
+        return "sliding" if self.sliding else "energy_bounded" if self.energy_bounded \
+            else "sticking"
+
+    def record(self) -> dict[str, float | str]:
+        """The impact as ``metrics.json`` has it: the ego's state after it (the recovery's
+        start), the measures, and the striker after it, in the ego's body frame at the
+        impact."""
+        return {
+            "vx0": self.ego.vx, "vy0": self.ego.vy, "wz0": self.ego.wz,
+            "delta_v_mps": self.delta_v_mps, "pdof_deg": self.pdof_deg,
+            "impulse_ns": self.impulse_ns, "energy_loss_j": self.energy_loss_j,
+            "approach_mps": self.approach_mps, "contact": self.contact_kind,
+            "striker_vx_mps": self.striker.vx, "striker_vy_mps": self.striker.vy,
+            "striker_wz_rad_s": self.striker.wz,
+        }
+
 
 class NoApproach(ValueError):
     """The striker does not approach the ego at the contact point."""

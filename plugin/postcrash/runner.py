@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from postcrash.control import ControlSpec
+from postcrash.impact import Impact
 from postcrash.outputs import output_dir, write_json, write_table
 from postcrash.path import ReferencePath
-from postcrash.scenario import Scenario
+from postcrash.scenario import CollisionSection, Scenario, model_impact
 from postcrash.takeover import EgoState, Takeover, resolve
 
 TRAJECTORY_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force",
@@ -32,10 +33,26 @@ class RunResult:
     control: ControlSpec | None = None
 
 
+def _event(scenario: Scenario) -> CollisionSection:
+    return scenario.collision if not isinstance(scenario.collision, list) else \
+        scenario.collision[0]
+
+
+def model_impact_of(scenario: Scenario) -> Impact | None:
+    """The model backend's impact from a striker, if the scenario has one (and it is on)."""
+    c = _event(scenario)
+    return model_impact(scenario, c) if c.enabled and c.striker is not None else None
+
+
 def model_start(scenario: Scenario) -> EgoState:
-    """The model backend's start: the paper's set-up, x = y = ψ = 0 on the path Y = 0. Without
+    """The model backend's start: the paper's set-up, x = y = ψ = 0 on the path Y = 0, from
+    collision.vx0, vy0, wz0, or from the velocities a striker leaves (DESIGN §3.7). Without
     the impact (``collision.enabled = false``) the car starts straight, vy = wz = 0."""
-    c = scenario.collision if not isinstance(scenario.collision, list) else scenario.collision[0]
+    c = _event(scenario)
+    struck = model_impact_of(scenario)
+    if struck is not None:
+        return EgoState(vx=struck.ego.vx, vy=struck.ego.vy, wz=struck.ego.wz, x=0.0, y=0.0,
+                        psi=0.0)
     vy0, wz0 = (c.vy0, c.wz0) if c.enabled else (0.0, 0.0)
     return EgoState(vx=c.vx0, vy=vy0, wz=wz0, x=0.0, y=0.0, psi=0.0)
 
@@ -77,8 +94,11 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
         return _run_highway(scenario)
     takeover = model_takeover(scenario)
     _advance(takeover, scenario, progress)
-    return RunResult(scenario, takeover.metrics(), _columns(takeover),
-                     control=takeover.control)
+    metrics = takeover.metrics()
+    struck = model_impact_of(scenario)
+    if struck is not None:
+        metrics["impact"] = struck.record()
+    return RunResult(scenario, metrics, _columns(takeover), control=takeover.control)
 
 
 # A model run of more sub-steps than this reports its progress (some seconds of RK4).

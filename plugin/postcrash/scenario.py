@@ -25,7 +25,7 @@ from pydantic import (
     model_validator,
 )
 
-from postcrash import control, vehicle
+from postcrash import control, impact, vehicle
 from postcrash.control import ControlSpec, RecoveryLaw
 from postcrash.errors import InputError
 from postcrash.metrics import Thresholds
@@ -57,6 +57,8 @@ class VehicleSection(_Section):
     max_steer_rate_rad_s: Positive | None = None
     max_force_n: Positive | None = None  # N, tractive force F_xt
     max_brake_n: Positive | None = None  # N, braking force -F_xt
+    length: Positive | None = None  # m, the body's (impacts, contacts); default the preset's
+    width: Positive | None = None  # m
 
     @model_validator(mode="after")
     def _known_preset(self) -> VehicleSection:
@@ -65,27 +67,24 @@ class VehicleSection(_Section):
         return self
 
     def params(self) -> VehicleParams:
-        overrides = {k: v for k, v in self if k not in ("preset", "mass_scale") and v is not None}
+        overrides = {k: v for k, v in self
+                     if k not in ("preset", "mass_scale", "length", "width") and v is not None}
         preset = vehicle.PRESETS[self.preset]
         if self.mass_scale != 1.0:
             overrides["m"] = overrides.get("m", preset.m) * self.mass_scale
         return preset.with_overrides(**overrides) if overrides else preset
 
 
+    def dimensions(self) -> tuple[float, float]:
+        """(length, width) of the body, m."""
+        length, width = vehicle.DIMENSIONS.get(self.preset, vehicle.DEFAULT_DIMENSIONS)
+        return self.length or length, self.width or width
+
+
 class ModelSection(_Section):
     name: Literal["generalized", "reference_3dof"] = "generalized"
     tyres: Literal["linear", "fiala", "pacejka"] = "linear"  # linear: the paper's (DESIGN §3.6)
     min_speed: Positive = 1.0  # m/s; below it the kinematic model takes over (DESIGN §3.5)
-
-
-class CollisionSection(_Section):
-    vx0: Positive = 30.0  # m/s, model backend; a host's ego brings its own speed
-    vy0: float = 0.0  # m/s
-    wz0: float = 0.0  # rad/s
-    time: NonNegative = 0.0  # s, host backends: simulation time of the impact
-    vehicle: str = "ego"  # host backends: the vehicle struck
-    enabled: bool = True  # false: the same scenario without the impact, as a baseline
-    handback: bool = True  # host backends: the host drives the ego again after `duration`
 
 
 class SumoSection(_Section):
@@ -298,6 +297,79 @@ class ControlSection(_Section):
             tune_seed=self.tune_seed, tune_substep=self.tune_substep)
 
 
+class StrikerSection(_Section):
+    """A striking vehicle (DESIGN §3.7), in the ego's body frame at the impact: the impact
+    then follows from the two vehicles' motion by impulse and momentum."""
+
+    mass: Positive | None = None  # kg; default 1500, a host's striker its own (SUMO's vType)
+    iz: Positive | None = None  # kg·m²; default mass·(length² + width²)/12
+    length: Positive | None = None  # m; default 4.5, a host's striker its own
+    width: Positive | None = None  # m; default 1.8, a host's striker its own
+    speed: NonNegative | None = None  # m/s, its CG's; a host's striker its own by default
+    heading_deg: float = -90.0  # its direction of travel, CCW from the ego's forward axis
+    wz: float = 0.0  # rad/s
+    face: Literal["left", "right", "front", "rear"] = "left"  # the ego's face it hits
+    offset_m: float = 0.0  # along the face from its centre: + forward on a side, + left
+    restitution: Annotated[float, Field(ge=0, le=1)] = 0.1
+    contact_friction: NonNegative = 0.5
+    # A vehicle of the host as the striker (SUMO: its id; highway-env: "left", "right",
+    # "behind", the nearest one there), driven by postcrash after the impact under `control`;
+    # without one the striker is virtual: only the ego moves.
+    vehicle: str | None = None
+    control: ControlSection = ControlSection(kind="brake")
+
+    DEFAULT_MASS: typing.ClassVar[float] = 1500.0
+    DEFAULT_LENGTH: typing.ClassVar[float] = 4.5
+    DEFAULT_WIDTH: typing.ClassVar[float] = 1.8
+
+    @model_validator(mode="after")
+    def _speed_known(self) -> StrikerSection:
+        if self.speed is None and self.vehicle is None:
+            raise ValueError("speed|missing|the striker's speed (only a host's striker "
+                             "vehicle brings its own)")
+        return self
+
+    def body(self, where: impact.Contact, *, mass: float | None = None,
+             length: float | None = None, width: float | None = None,
+             speed: float | None = None) -> impact.Body:
+        """The striker before the impact, its front bumper at the contact point; a host's
+        striker vehicle gives what the section leaves open."""
+        mass = self.mass or mass or self.DEFAULT_MASS
+        length = self.length or length or self.DEFAULT_LENGTH
+        width = self.width or width or self.DEFAULT_WIDTH
+        iz = self.iz or mass * (length**2 + width**2) / 12.0
+        speed = self.speed if self.speed is not None else speed
+        return impact.striker_body(where, mass, iz, length, speed, self.heading_deg, self.wz)
+
+    def strike(self, ego: impact.Body, ego_length: float, ego_width: float,
+               **host: float | None) -> impact.Impact:
+        """The impact on the ego (its motion before, in its own frame) from this striker."""
+        where = impact.contact(self.face, self.offset_m, ego_length, ego_width)
+        return impact.solve(ego, self.body(where, **host), where, self.restitution,
+                            self.contact_friction)
+
+
+class CollisionSection(_Section):
+    vx0: Positive = 30.0  # m/s, model backend; a host's ego brings its own speed
+    vy0: float = 0.0  # m/s, after the impact (or a striker makes the impact)
+    wz0: float = 0.0  # rad/s
+    time: NonNegative = 0.0  # s, host backends: simulation time of the impact
+    vehicle: str = "ego"  # host backends: the vehicle struck
+    enabled: bool = True  # false: the same scenario without the impact, as a baseline
+    handback: bool = True  # host backends: the host drives the ego again after `duration`
+    striker: StrikerSection | None = None  # the impact from a striking vehicle (DESIGN §3.7)
+
+    @model_validator(mode="after")
+    def _striker_or_state(self) -> CollisionSection:
+        if self.striker is not None:
+            given = [k for k in ("vy0", "wz0") if k in self.model_fields_set]
+            if given:
+                raise ValueError(f"{given[0]}|{getattr(self, given[0])} beside "
+                                 "collision.striker|either vy0 and wz0 (the state after the "
+                                 "impact) or a [collision.striker] (the impact), not both")
+        return self
+
+
 class MetricsSection(_Section):
     lateral_error_m: Positive = 0.5
     heading_error_deg: Positive = 2.0
@@ -374,12 +446,37 @@ class Scenario(_Section):
                                                        self.control.tune_substep):
             raise ValueError(f"control.tune_substep|{self.control.tune_substep}|a step that "
                              f"divides duration ({self.duration} s)")
+        for i, event in enumerate(self.collisions()):
+            if event.striker is not None:
+                key = "collision" if not isinstance(self.collision, list) else f"collision[{i}]"
+                self._check_striker(event, f"{key}.striker")
         if self.backend == "sumo":
             context = info.context or {}
             self._check_sumo(context["step_length"] if context.get("attached") else None)
         if self.backend == "highway":
             self._check_highway()
         return self
+
+    def _check_striker(self, event: CollisionSection, key: str) -> None:
+        """The contact point on the ego's face; in the model backend, that the striker
+        approaches (a host's ego brings its own motion, checked at the impact)."""
+        striker = event.striker
+        length, width = self.vehicle.dimensions()
+        half = 0.5 * (length if striker.face in ("left", "right") else width)
+        if abs(striker.offset_m) > half:
+            raise ValueError(f"{key}.offset_m|{striker.offset_m}|a point on the ego's "
+                             f"{striker.face} face, within ±{half:g} m of its centre")
+        if self.backend != "model":
+            return
+        if striker.vehicle is not None:
+            raise ValueError(f"{key}.vehicle|{striker.vehicle!r}|no striker vehicle in the "
+                             "model backend (it has no traffic): a sumo or highway backend")
+        try:
+            model_impact(self, event)
+        except impact.NoApproach as e:
+            raise ValueError(f"{key}|{striker.speed} m/s at heading_deg {striker.heading_deg} "
+                             f"on the {striker.face} face|a striker that approaches the "
+                             f"ego: {e}") from None
 
     def _check_highway(self) -> None:
         hw = self.highway or HighwaySection()
@@ -427,6 +524,14 @@ class Scenario(_Section):
             if event.enabled and event.vehicle in seen:
                 raise ValueError(f"{key}.vehicle|{event.vehicle!r}|one impact per vehicle")
             seen.add(event.vehicle)
+
+
+def model_impact(scenario: Scenario, event: CollisionSection) -> impact.Impact:
+    """The model backend's impact from a striker: the ego at collision.vx0 straight ahead,
+    not turning (DESIGN §3.7)."""
+    params = scenario.vehicle.params()
+    ego = impact.Body(params.m, params.iz, 0.0, 0.0, event.vx0, 0.0, 0.0)
+    return event.striker.strike(ego, *scenario.vehicle.dimensions())
 
 
 # A run longer than this many RK4 sub-steps is a mistake (20 s at 1e-9 s, say): refused.

@@ -110,6 +110,24 @@ def commonroad(number: int) -> VehicleParams:
         tyre_d=p.tire.p_dy1, tyre_e=p.tire.p_ey1, tyre_k=p.tire.p_ky1)
 
 
+def commonroad_dimensions(number: int) -> tuple[float, float]:
+    """CommonRoad's vehicle ``number``: (length, width), m."""
+    import importlib
+
+    module = importlib.import_module(f"vehiclemodels.parameters_vehicle{number}")
+    p = getattr(module, f"parameters_vehicle{number}")()
+    return p.l, p.w
+
+
+# The bodies' (length, width), m: the paper gives none (a mid-size car's).
+DEFAULT_DIMENSIONS = (4.5, 1.8)
+DIMENSIONS: dict[str, tuple[float, float]] = {
+    "paper": DEFAULT_DIMENSIONS,
+    "commonroad_ford_escort": commonroad_dimensions(1),
+    "commonroad_bmw_320i": commonroad_dimensions(2),
+    "commonroad_vw_vanagon": commonroad_dimensions(3),
+}
+
 PRESETS: dict[str, VehicleParams] = {
     # Table 1. lf, lr are not printed; lf = lr = 1.34 m makes the car neutral-steer
     # (Cαf·lf = Cαr·lr), which is why Case 1 without control ends parallel to the track

@@ -99,13 +99,53 @@ def _statistics(table: pa.Table) -> dict:
     return result
 
 
+DELTA_V_BIN_MPS = 2.0  # the width of the delta-V bins (crash statistics use km/h: 7.2)
+
+
+def _delta_v(finished: pa.Table) -> np.ndarray | None:
+    """The runs' delta-V, where their impacts come from a striker."""
+    if "delta_v_mps" not in finished.column_names:
+        return None
+    dv = _floats(finished, "delta_v_mps")
+    return dv if np.isfinite(dv).any() else None
+
+
+def _delta_v_edges(dv: np.ndarray) -> np.ndarray:
+    top = math.ceil(np.nanmax(dv) / DELTA_V_BIN_MPS) * DELTA_V_BIN_MPS
+    return np.arange(0.0, top + 0.5 * DELTA_V_BIN_MPS, DELTA_V_BIN_MPS)
+
+
+def _by_delta_v(table: pa.Table, edges: np.ndarray) -> list[dict]:
+    """Recovered runs in each delta-V bin."""
+    finished = _finished(table)
+    dv = _floats(finished, "delta_v_mps")
+    ok = finished["recovered"].to_numpy(zero_copy_only=False).astype(bool)
+    bins = []
+    for lo, hi in itertools.pairwise(edges):
+        here = (dv >= lo) & (dv < hi)
+        n, k = int(here.sum()), int((here & ok).sum())
+        bins.append({"delta_v_mps": [float(lo), float(hi)], "runs": n, "recovered": k,
+                     "recovered_fraction": k / n if n else None})
+    return bins
+
+
 def summary(table: pa.Table, grid: Grid | None = None) -> dict:
     """The statistics of all runs; with grid keys also ``groups``: the same statistics at each
-    grid point, its keys' values under ``point``."""
+    grid point, its keys' values under ``point``. Impacts from a striker add the recovered
+    runs by delta-V (``by_delta_v``, also a group's)."""
     result = _statistics(table)
+    dv = _delta_v(_finished(table))
+    edges = _delta_v_edges(dv) if dv is not None else None
+    if edges is not None:
+        result["by_delta_v"] = _by_delta_v(table, edges)
     if grid:
-        result["groups"] = [{"point": point, **_statistics(table.filter(_at(table, point)))}
-                            for point in grid_points(grid)]
+        result["groups"] = []
+        for point in grid_points(grid):
+            here = table.filter(_at(table, point))
+            group = {"point": point, **_statistics(here)}
+            if edges is not None:
+                group["by_delta_v"] = _by_delta_v(here, edges)
+            result["groups"].append(group)
     return result
 
 
@@ -302,4 +342,37 @@ def figures(table: pa.Table, keys: list[str], folder: Path, title: str,
     if at:
         written.append(_fraction_bars(at, ok, ttr, folder / "recovered_fraction.png", title))
     written.append(_histograms(ok, ttr, peak, at, folder / "histograms.png", title))
+    dv = _delta_v(finished)
+    if dv is not None:
+        written.append(_delta_v_curves(dv, ok, at, folder / "recovery_by_delta_v.png", title))
     return written
+
+
+def _delta_v_curves(dv: np.ndarray, ok: np.ndarray, at: list[tuple[dict, np.ndarray]],
+                    path: Path, title: str) -> Path:
+    """The recovered fraction against delta-V, a line a grid point, and the runs a bin."""
+    edges = _delta_v_edges(dv)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    groups = at or [({}, np.ones(len(dv), dtype=bool))]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout="constrained",
+                               gridspec_kw={"height_ratios": [3, 1]})
+    for i, (point, here) in enumerate(groups):
+        n = np.histogram(dv[here], bins=edges)[0]
+        k = np.histogram(dv[here & ok], bins=edges)[0]
+        share = np.where(n > 0, 100.0 * k / np.maximum(n, 1), np.nan)
+        label = point_label(point) if point else "all runs"
+        a.plot(centres, share, marker="o", ms=4, lw=1.6, color=f"C{i}", label=label)
+        if i == 0:
+            b.bar(centres, n, width=0.9 * DELTA_V_BIN_MPS, color="0.6")
+    a.set(ylabel="recovered runs [%]", ylim=(-2, 102),
+          title=f"{title}: recovery against the impact's delta-V")
+    a.grid(color="0.9")
+    a.legend(fontsize=8)
+    b.set(xlabel=f"delta-V [m/s] (bins of {DELTA_V_BIN_MPS:g} m/s = "
+          f"{DELTA_V_BIN_MPS * 3.6:g} km/h)", ylabel="runs a bin" + (" (each)" if at else ""))
+    # km/h along the top, as crash statistics give it.
+    top = a.secondary_xaxis("top", functions=(lambda v: v * 3.6, lambda v: v / 3.6))
+    top.set_xlabel("delta-V [km/h]")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -24,7 +24,13 @@ from postcrash.errors import InputError
 from postcrash.metrics import Thresholds, recovery_metrics
 from postcrash.models import model_id
 from postcrash.path import ReferencePath
-from postcrash.runner import model_start, resolve_control, run_scenario, write_run
+from postcrash.runner import (
+    model_impact_of,
+    model_start,
+    resolve_control,
+    run_scenario,
+    write_run,
+)
 from postcrash.scenario import Scenario, validate
 from postcrash.takeover import (
     STATUS_DIVERGED,
@@ -52,10 +58,16 @@ def error_row(item: Item, message: str, wall_s: float = 0.0) -> dict:
             "error": message, "wall_s": wall_s}
 
 
+IMPACT_COLUMNS = ("delta_v_mps", "pdof_deg", "impulse_ns", "energy_loss_j")
+
+
 def _scalars(metrics: dict) -> dict:
     """The metrics that are one number, flag or word (lists and nested events stay in the run
-    folder)."""
-    return {k: v for k, v in metrics.items() if v is None or isinstance(v, int | float | str)}
+    folder), and an impact's severity."""
+    row = {k: v for k, v in metrics.items() if v is None or isinstance(v, int | float | str)}
+    impact = metrics.get("impact") or {}
+    row.update({k: impact.get(k) for k in IMPACT_COLUMNS})
+    return row
 
 
 def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
@@ -218,6 +230,9 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
         for r, message in messages.items():
             columns["status"][r], columns["message"][r] = STATUS_DIVERGED, message
             columns["recovered"][r], columns["time_to_recovery_s"][r] = False, None
+        impacts = [model_impact_of(scenario) for scenario in g.scenarios]
+        for key in IMPACT_COLUMNS:
+            columns[key] = [None if i is None else i.record()[key] for i in impacts]
         columns["kinematic_from_s"] = [float(k * g.h) if k >= 0 else None
                                        for k in g.first_kinematic.tolist()]
         columns["index"] = [index for index, _, _, _ in g.runs]

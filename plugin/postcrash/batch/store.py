@@ -38,6 +38,11 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "min_gap_m": pa.float64(),
     "min_ttc_s": pa.float64(),
     "max_neighbour_decel_mps2": pa.float64(),
+    # An impact from a striker (DESIGN §3.7): its severity.
+    "delta_v_mps": pa.float64(),
+    "pdof_deg": pa.float64(),
+    "impulse_ns": pa.float64(),
+    "energy_loss_j": pa.float64(),
     "status": pa.string(),
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),
