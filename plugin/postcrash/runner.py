@@ -72,7 +72,7 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
     if scenario.backend == "sumo":
         return _run_sumo(scenario, folder, source)
     if scenario.backend == "highway":
-        return _run_highway(scenario)
+        return _run_highway(scenario, source)
     takeover = model_takeover(scenario)
     takeover.advance(scenario.duration)
     return RunResult(scenario, takeover.metrics(), _columns(takeover),
@@ -98,13 +98,13 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
     return result
 
 
-def _run_highway(scenario: Scenario) -> RunResult:
+def _run_highway(scenario: Scenario, source: str) -> RunResult:
     from postcrash.highway.run import highway_section, make_env, run_episode
 
-    env = make_env(scenario)
+    env = make_env(scenario, source=source)
     try:
         info = run_episode(env, highway_section(scenario).seed)
-        takeover = env.unwrapped.takeover
+        takeover = env.takeover
     finally:
         env.close()
     if takeover is None:

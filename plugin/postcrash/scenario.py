@@ -199,19 +199,51 @@ class MetricsSection(_Section):
         return Thresholds(**dict(self))
 
 
-class HighwaySection(_Section):
-    """highway-env's highway, its config keys as highway-env names them."""
+# [highway] keys that are highway-env config keys; an environment gets those its own config has.
+HIGHWAY_ENV_KEYS = ("lanes_count", "vehicles_count", "vehicles_density", "simulation_frequency",
+                    "policy_frequency", "initial_lane_id")
 
+
+class HighwaySection(_Section):
+    """highway-env: the environment (``postcrash run``/``video``) and the wrapper's options.
+
+    ``env`` and the keys of HIGHWAY_ENV_KEYS and ``config`` make the environment; None is the
+    environment's own value (for the default ``highway-fast-v0``, postcrash's highway: see
+    ``postcrash.highway.env``). The rest are ``CollisionInjection``'s options."""
+
+    env: str = "highway-fast-v0"  # a highway-env environment id
     seed: Annotated[int, Field(ge=0)] = 0  # reset(seed=...): the traffic
-    lanes_count: Annotated[int, Field(ge=1)] = 3
-    vehicles_count: Annotated[int, Field(ge=0)] = 20
-    vehicles_density: Positive = 1.5
-    simulation_frequency: Annotated[int, Field(ge=1)] = 10  # Hz, a frame a video frame
-    policy_frequency: Annotated[int, Field(ge=1)] = 1  # Hz
-    initial_lane_id: Annotated[int, Field(ge=0)] = 1
-    ego_speed: Positive = 30.0  # m/s up to the impact
-    action_mode: Literal["heuristic", "agent"] = "heuristic"
+    lanes_count: Annotated[int, Field(ge=1)] | None = None
+    vehicles_count: Annotated[int, Field(ge=0)] | None = None
+    vehicles_density: Positive | None = None
+    simulation_frequency: Annotated[int, Field(ge=1)] | None = None  # Hz, a frame a video frame
+    policy_frequency: Annotated[int, Field(ge=1)] | None = None  # Hz
+    initial_lane_id: Annotated[int, Field(ge=0)] | None = None
     config: dict[str, Any] = {}  # any other highway-env config key, passed on as it is
+    # The wrapper's options: the scene at reset (None: as the environment makes it) ...
+    ego_speed: Positive | None = None  # m/s, the ego's speed and target speed up to the impact
+    ego_clearance_m: Positive | None = None  # m of free lane ahead of the ego at reset
+    # ... and the recovery.
+    action_mode: Literal["heuristic", "agent"] = "heuristic"
+    steer_limit_deg: Positive = 2.0  # deg, agent mode: steering at action +-1
+    force_limit_n: Positive = 2000.0  # N, agent mode: force on top of F_i at action +-1
+    neighbour_radius: Positive = 100.0  # m, vehicles this close to the ego are watched
+
+    @model_validator(mode="before")
+    @classmethod
+    def _the_envs_frequencies(cls, data: Any, info: ValidationInfo) -> Any:
+        """A running environment's frequencies (the validation context's
+        ``simulation_frequency``, ``policy_frequency``) are the section's."""
+        context = info.context or {}
+        if not isinstance(data, dict) or "simulation_frequency" not in context:
+            return data
+        data = dict(data)
+        for key in ("simulation_frequency", "policy_frequency"):
+            given = data.setdefault(key, context[key])
+            if given != context[key]:
+                raise ValueError(f"{key}|{given}|the environment's own, {context[key]} Hz "
+                                 "(set it in the environment's config)")
+        return data
 
 
 class Scenario(_Section):
@@ -266,18 +298,38 @@ class Scenario(_Section):
 
     def _check_highway(self) -> None:
         hw = self.highway or HighwaySection()
-        frame = 1.0 / hw.simulation_frequency
-        if not _whole(frame, self.substep):
-            raise ValueError(f"highway.simulation_frequency|{hw.simulation_frequency}|a frame "
-                             f"(1 / frequency) of a whole number of substeps ({self.substep} s)")
-        if hw.simulation_frequency % hw.policy_frequency:
-            raise ValueError(f"highway.policy_frequency|{hw.policy_frequency}|a divisor of "
-                             f"simulation_frequency ({hw.simulation_frequency})")
         if isinstance(self.collision, list):
             raise ValueError("collision|a list|one impact: highway-env has one ego")
+        if hw.simulation_frequency is None:
+            return  # the environment's own: checked when it is made
+        frame = 1.0 / hw.simulation_frequency
+        if not _whole(frame, self.substep):
+            raise ValueError(
+                f"highway.simulation_frequency|{hw.simulation_frequency}|a frame (1 / frequency) "
+                f"of a whole number of substeps ({self.substep} s; at {hw.simulation_frequency} "
+                f"Hz {self._fitting_substep(frame)} would do)")
         if not _whole_or_zero(self.collision.time, frame):
             raise ValueError(f"collision.time|{self.collision.time}|a whole number of frames "
                              f"({frame:g} s)")
+        policy = hw.policy_frequency
+        if policy is None:
+            return
+        if hw.simulation_frequency % policy:
+            raise ValueError(f"highway.policy_frequency|{policy}|a divisor of "
+                             f"simulation_frequency ({hw.simulation_frequency})")
+        # The episode ends with the recovery, at the end of a policy step.
+        if not _whole(self.collision.time + self.duration, 1.0 / policy):
+            raise ValueError(f"duration|{self.duration}|a recovery that ends on a policy step: "
+                             f"collision.time + duration ({self.collision.time} + "
+                             f"{self.duration} s) a whole number of 1 / policy_frequency "
+                             f"({1.0 / policy:g} s)")
+
+    def _fitting_substep(self, frame: float) -> str:
+        """A substep of at most 1 ms that divides the frame and the log interval."""
+        for n in range(1, 100_000):
+            if frame / n <= 0.001 and _whole(self.log_interval, frame / n):
+                return f"substep = {frame / n!r} (1/{round(n / frame)} s)"
+        return "a substep that divides it"
 
     def _check_sumo(self) -> None:
         if self.sumo is None:

@@ -1,5 +1,5 @@
-"""The highway-env environment with real highway-env: gymnasium's checker, seeding, frames,
-traffic reaction, secondary collisions, agent mode."""
+"""postcrash/CollisionRecovery-v0 (CollisionInjection on highway-fast-v0) with real highway-env:
+gymnasium's checker, seeding, frames, traffic reaction, secondary collisions, agent mode."""
 
 import math
 
@@ -11,38 +11,49 @@ from gymnasium.utils.env_checker import check_env
 import postcrash  # noqa: F401  (registers the environment)
 from postcrash.highway import ENV_ID
 from postcrash.highway.frames import from_highway, to_highway
+from postcrash.highway.injection import injection
+
+IDLE = 1  # highway-fast-v0's meta-action: keep lane and speed
 
 
-def make(render_mode=None, **config):
-    return gym.make(ENV_ID, config=config, render_mode=render_mode)
+def make(render_mode=None, config=None, agent=False, **scenario):
+    if agent:
+        scenario["highway"] = {"action_mode": "agent"}
+    return gym.make(ENV_ID, config=config or {}, render_mode=render_mode, **scenario)
 
 
-def episode(env, seed, action=(0.0, 0.0), per_frame=None):
+def action_of(env, action):
+    return (np.asarray(action, dtype=np.float32)
+            if injection(env).options.action_mode == "agent" else IDLE)
+
+
+def episode(env, seed, action=(0.0, 0.0)):
     env.reset(seed=seed)
-    kinematics = []
+    observed = []
     while True:
-        obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
-        kinematics.append(obs["kinematics"])
-        if per_frame:
-            per_frame(env.unwrapped)
+        obs, _, terminated, truncated, info = env.step(action_of(env, action))
+        observed.append(obs["env"])
         if terminated or truncated:
-            return np.array(kinematics), info
+            return np.array(observed), info
 
 
 @pytest.mark.parametrize("render_mode", [None, "rgb_array"])
 def test_gymnasium_env_checker_passes(render_mode):
-    env = make(render_mode, recovery_duration=2.0, vehicles_count=8)
-    check_env(env.unwrapped, skip_render_check=render_mode is None)
+    env = make(render_mode, config={"vehicles_count": 8}, duration=2.0,
+               collision={"time": 1.0})
+    check_env(env, skip_render_check=render_mode is None)
 
 
 def test_registered_on_import_and_through_the_module_name():
     assert ENV_ID in gym.registry
-    env = gym.make(f"postcrash:{ENV_ID}", config={"recovery_duration": 1.0})
+    env = gym.make(f"postcrash:{ENV_ID}", duration=1.0)
+    assert env.spec.id == ENV_ID
     assert env.unwrapped.spec.id == ENV_ID
+    assert injection(env).scenario.duration == 1.0
 
 
 def test_same_seed_same_episode_other_seed_other_traffic():
-    env = make(recovery_duration=6.0)
+    env = make(duration=6.0)
     a, info_a = episode(env, 11)
     b, info_b = episode(env, 11)
     c, _ = episode(env, 12)
@@ -61,7 +72,7 @@ def test_frames_round_trip_and_mirror():
 
 @pytest.mark.parametrize(("steer", "side"), [(0.5, 1.0), (-0.5, -1.0)])
 def test_a_left_steer_moves_the_ego_left(steer, side):
-    env = make(action_mode="agent", policy_frequency=10, recovery_duration=3.0,
+    env = make(agent=True, config={"policy_frequency": 10}, duration=3.0,
                collision={"time": 1.0, "vy0": 0.0, "wz0": 0.0, "enabled": True})
     env.reset(seed=2)
     ego = env.unwrapped.vehicle
@@ -75,19 +86,21 @@ def test_a_left_steer_moves_the_ego_left(steer, side):
     assert side * (y0 - ego.position[1]) > 0.1  # highway-env's y grows to the right
 
 
-def test_a_follower_in_the_intruded_lane_brakes():
-    # Seed 3: a car 13 m behind the ego in the lane to its left, where the impact pushes it.
-    cfg = dict(policy_frequency=10, recovery_duration=10.0)
+SEED_FOLLOWER = 0
 
+
+def test_a_follower_in_the_intruded_lane_brakes():
+    # A car behind the ego in the lane to its left, where the impact pushes it.
     def speeds(enabled):
-        env = make(collision={"time": 5.0, "vy0": 20.0, "wz0": 0.0, "enabled": enabled}, **cfg)
-        env.reset(seed=3)
+        env = make(config={"policy_frequency": 10}, duration=10.0,
+                   collision={"time": 5.0, "vy0": 20.0, "wz0": 0.0, "enabled": enabled})
+        env.reset(seed=SEED_FOLLOWER)
         road = env.unwrapped.road
         log = []
         while True:
-            *_, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+            *_, terminated, truncated, _ = env.step(IDLE)
             log.append([v.speed for v in road.vehicles])
-            if env.unwrapped.frame == 50:
+            if env.unwrapped.steps == 50:
                 ego = env.unwrapped.vehicle
                 lane0 = [i for i, v in enumerate(road.vehicles) if v is not ego
                          and v.lane_index[2] == 0 and -30 < v.position[0] - ego.position[0] < 0]
@@ -102,7 +115,7 @@ def test_a_follower_in_the_intruded_lane_brakes():
 
 
 def test_a_secondary_collision_is_counted_and_the_episode_goes_on():
-    env = make(policy_frequency=10, recovery_duration=8.0,
+    env = make(config={"policy_frequency": 10}, duration=8.0,
                collision={"time": 1.0, "vy0": 20.0, "wz0": 0.0, "enabled": True})
     env.reset(seed=4)
     u = env.unwrapped
@@ -116,7 +129,7 @@ def test_a_secondary_collision_is_counted_and_the_episode_goes_on():
     other.enable_lane_change = False
     steps, infos = 0, []
     while True:
-        _, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        _, _, terminated, truncated, info = env.step(IDLE)
         steps += 1
         infos.append(info)
         if terminated or truncated:
@@ -132,31 +145,33 @@ def test_a_secondary_collision_is_counted_and_the_episode_goes_on():
 
 def test_agent_mode_with_zero_action_is_no_control():
     collision = {"time": 2.0, "vy0": 10.0, "wz0": 0.35, "enabled": True}
-    agent = make(action_mode="agent", collision=collision, recovery_duration=8.0)
-    none = make(collision=collision, recovery_duration=8.0,
+    agent = make(agent=True, collision=collision, duration=8.0)
+    none = make(collision=collision, duration=8.0,
                 control={"kind": "none", "preset": "paper-case2-generalized"})
     _, info_agent = episode(agent, 5)
     _, info_none = episode(none, 5)
-    ta = agent.unwrapped.takeover.trajectory()
-    tn = none.unwrapped.takeover.trajectory()
+    ta = injection(agent).takeover.trajectory()
+    tn = injection(none).takeover.trajectory()
     for key in ta:
         np.testing.assert_array_equal(ta[key], tn[key], err_msg=key)
     assert info_agent["recovery"] == info_none["recovery"]
     assert info_none["recovery"]["recovered"] is False  # Case 2 drifts without control
-    # And the agent's steering does steer: a constant left action ends far left.
-    _, info_left = episode(agent, 5, action=(0.3, 0.0))
-    assert info_left["recovery"]["final_lateral_error_m"] > \
-        info_agent["recovery"]["final_lateral_error_m"] + 1.0
+    # And the agent's steering does steer: a constant left action ends far left of no action.
+    episode(agent, 5, action=(0.3, 0.0))
+    tl = injection(agent).takeover.trajectory()
+    n = min(len(tl["t"]), len(ta["t"]))
+    assert tl["lateral_error"][n - 1] > ta["lateral_error"][n - 1] + 1.0
 
 
 def test_observation_holds_the_recovery_errors():
-    env = make(policy_frequency=10, recovery_duration=3.0,
+    env = make(config={"policy_frequency": 10}, duration=3.0,
                collision={"time": 1.0, "vy0": 20.0, "wz0": 0.0, "enabled": True})
     obs, _ = env.reset(seed=1)
     assert obs["recovery"][2:].tolist() == [0.0, 0.0]
+    assert env.observation_space["env"].contains(obs["env"])
     for _ in range(11):
-        obs, *_ = env.step(np.zeros(2, dtype=np.float32))
+        obs, *_ = env.step(IDLE)
     e_y, e_psi, vy, wz = obs["recovery"]
-    st = env.unwrapped.takeover.state
+    st = injection(env).takeover.state
     assert e_y > 0.5 and vy == pytest.approx(st.vy, rel=1e-6) and wz == pytest.approx(st.wz)
     assert math.isfinite(e_psi)

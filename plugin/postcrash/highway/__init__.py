@@ -1,4 +1,8 @@
-"""The highway-env host: a gymnasium environment for post-collision recovery."""
+"""The highway-env host: ``CollisionInjection``, a gymnasium wrapper for post-collision
+recovery in any highway-env environment, and ``postcrash/CollisionRecovery-v0``, it on the
+fast highway."""
+
+from __future__ import annotations
 
 ENV_ID = "postcrash/CollisionRecovery-v0"
 
@@ -9,4 +13,14 @@ def register_envs() -> None:
     import gymnasium
 
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="postcrash.highway.env:CollisionRecoveryEnv")
+        gymnasium.register(id=ENV_ID,
+                           entry_point="postcrash.highway.env:collision_recovery_env")
+
+
+def __getattr__(name: str):
+    # CollisionInjection imports highway-env: only when asked for.
+    if name == "CollisionInjection":
+        from postcrash.highway.injection import CollisionInjection
+
+        return CollisionInjection
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

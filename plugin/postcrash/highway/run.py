@@ -1,8 +1,17 @@
 """Running a highway-env scenario: an episode for ``postcrash run``, a video for
-``postcrash video``."""
+``postcrash video``.
+
+``[highway] env`` picks the environment (default ``highway-fast-v0``, as postcrash's highway:
+``postcrash.highway.env``). Of the [highway] keys that are highway-env config keys
+(lanes_count, vehicles_count, vehicles_density, simulation_frequency, policy_frequency,
+initial_lane_id), an environment gets those its own config has; the others are dropped (a
+roundabout has no lanes_count), so one scenario runs on several environments with ``--set
+highway.env=...``. ``config = {...}`` is passed on as it is.
+"""
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -10,74 +19,113 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-from postcrash.highway import ENV_ID
-from postcrash.scenario import HighwaySection, Scenario
+from postcrash.highway import env as fast_highway
+from postcrash.highway.injection import CollisionInjection, env_idle_action, injection
+from postcrash.scenario import HIGHWAY_ENV_KEYS, HighwaySection, Scenario
 
 
 def highway_section(scenario: Scenario) -> HighwaySection:
     return scenario.highway or HighwaySection()
 
 
-# A video shows the ego's path as a trail, large enough to see a 2 m excursion.
-VIDEO_CONFIG = {"show_trajectories": True, "screen_width": 900, "screen_height": 240,
-                "scaling": 8.0}
+# A video of the highway shows the ego's path as a trail, large enough to see a 2 m excursion;
+# other environments keep their own view (a roundabout, an intersection fit their screen).
+HIGHWAY_VIDEO_CONFIG = {"screen_width": 900, "screen_height": 240, "scaling": 8.0}
+VIDEO_CONFIG = {"show_trajectories": True}
 
 
-def env_config(scenario: Scenario, defaults: dict | None = None) -> dict:
-    """The environment's config for a scenario: ``defaults``, then its [highway] section (the
-    pass-through ``config`` table first) and the physics."""
-    hw, c = highway_section(scenario), scenario.collision
-    return {
-        **(defaults or {}),
-        **hw.config,
-        "lanes_count": hw.lanes_count,
-        "vehicles_count": hw.vehicles_count,
-        "vehicles_density": hw.vehicles_density,
-        "simulation_frequency": hw.simulation_frequency,
-        "policy_frequency": hw.policy_frequency,
-        "initial_lane_id": hw.initial_lane_id,
-        "ego_speed": hw.ego_speed,
-        "action_mode": hw.action_mode,
-        "collision": {"time": c.time, "vy0": c.vy0, "wz0": c.wz0, "enabled": c.enabled},
-        "recovery_duration": scenario.duration,
-        "substep": scenario.substep,
-        "log_interval": scenario.log_interval,
-        "vehicle": scenario.vehicle.model_dump(exclude_none=True),
-        "model": scenario.model.model_dump(),
-        "control": scenario.control.model_dump(exclude_none=True),
-        "metrics": scenario.metrics.model_dump(),
-    }
+def env_config(scenario: Scenario, overrides: dict | None = None) -> dict:
+    """The environment's config for a scenario: postcrash's highway's for the default
+    environment, the [highway] keys the environment has, its ``config`` table, ``overrides``."""
+    hw = highway_section(scenario)
+    config = dict(fast_highway.HIGHWAY_CONFIG) if hw.env == fast_highway.BASE_ENV else {}
+    keys = _config_keys(hw.env)
+    config.update({k: getattr(hw, k) for k in HIGHWAY_ENV_KEYS
+                   if getattr(hw, k) is not None and k in keys})
+    return {**config, **hw.config, **(overrides or {})}
 
 
-def make_env(scenario: Scenario, render_mode: str | None = None,
-             defaults: dict | None = None) -> gymnasium.Env:
-    return gymnasium.make(ENV_ID, config=env_config(scenario, defaults), render_mode=render_mode)
+def _config_keys(env_id: str) -> set[str]:
+    from gymnasium.envs.registration import load_env_creator
+
+    creator = load_env_creator(gymnasium.spec(env_id).entry_point)
+    return set(creator.default_config()) if hasattr(creator, "default_config") else set()
+
+
+def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict | None = None,
+             source: str = "scenario") -> CollisionInjection:
+    """The scenario's environment, wrapped; ``source`` names the scenario in errors."""
+    hw = highway_section(scenario)
+    scene = fast_highway.HIGHWAY_SCENE if hw.env == fast_highway.BASE_ENV else {}
+    for key, value in scene.items():
+        if getattr(hw, key) is None:
+            scenario = scenario.model_copy(update={"highway": hw.model_copy(
+                update={key: value})})
+            hw = scenario.highway
+    base = gymnasium.make(hw.env, config=env_config(scenario, overrides),
+                          render_mode=render_mode)
+    return CollisionInjection.for_scenario(base, scenario, source)
+
+
+def idle_action(env: gymnasium.Env):
+    """What ``run_episode`` sends: for an agent a zero action ("no control"), else the
+    environment's idle action (the ego under its own behaviour up to the impact)."""
+    wrapper = injection(env)
+    if wrapper.options.action_mode == "agent":
+        return np.zeros(2, dtype=np.float32)
+    return env_idle_action(wrapper.env.unwrapped)
 
 
 def run_episode(env: gymnasium.Env, seed: int) -> dict:
-    """One episode with a zero action (the heuristic ignores it; for an agent it is "no
-    control"); the last step's info."""
+    """One episode with the idle action; the last step's info."""
     env.reset(seed=seed)
-    action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    action = idle_action(env)
     while True:
         _, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             return info
 
 
-def record_video(scenario: Scenario, target: Path) -> tuple[int, float]:
-    """Record one episode to ``target`` (MP4), a frame every simulation step; returns the
-    video's frames and seconds. Written beside the target and moved into place whole."""
+def private_runtime_dir() -> None:
+    """SDL (pygame, rendering off screen) complains on stderr when XDG_RUNTIME_DIR is unset or
+    not a private folder of the user's: give it one, for this process, before pygame starts.
+    (SDL_VIDEODRIVER=dummy would silence it too, and render blank frames: DESIGN §6.)"""
+    current = os.environ.get("XDG_RUNTIME_DIR")
+    if current and _private_dir(current):
+        return
+    folder = tempfile.mkdtemp(prefix="postcrash-xdg-")
+    os.chmod(folder, 0o700)
+    os.environ["XDG_RUNTIME_DIR"] = folder
+
+
+def _private_dir(path: str) -> bool:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return os.path.isdir(path) and st.st_uid == os.getuid() and st.st_mode & 0o077 == 0
+
+
+def record_video(scenario: Scenario, target: Path,
+                 source: str = "scenario") -> tuple[int, float]:
+    """Record one episode to ``target`` (MP4), a frame every simulation step, in real time;
+    returns the video's frames and seconds. Written beside the target and moved into place
+    whole."""
+    private_runtime_dir()
     import imageio_ffmpeg
     from gymnasium.wrappers import RecordVideo
 
-    env = make_env(scenario, render_mode="rgb_array", defaults=VIDEO_CONFIG)
+    hw = highway_section(scenario)
+    overrides = {**VIDEO_CONFIG,
+                 **(HIGHWAY_VIDEO_CONFIG if hw.env == fast_highway.BASE_ENV else {})}
+    env = make_env(scenario, render_mode="rgb_array", overrides=overrides, source=source)
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=f".{target.name}.") as tmp:
         recorder = RecordVideo(env, video_folder=str(Path(tmp) / "video"), name_prefix="episode",
                                episode_trigger=lambda _: True, disable_logger=True)
         # highway-env hands its intermediate frames to the wrapper: every simulation step.
         env.unwrapped.set_record_video_wrapper(recorder)
-        run_episode(recorder, highway_section(scenario).seed)
+        recorder.frames_per_sec = env.unwrapped.config["simulation_frequency"]  # real time
+        run_episode(recorder, hw.seed)
         recorder.close()
         videos = sorted((Path(tmp) / "video").glob("*.mp4"))
         if not videos:

@@ -1,0 +1,517 @@
+"""``CollisionInjection``: post-collision recovery in any highway-env environment.
+
+A ``gymnasium.Wrapper`` around a highway-env environment with one controlled vehicle. Until the
+impact the environment and its ego run exactly as without it. At the first frame at or after
+``collision.time`` (frame-accurate, inside a policy step: highway-env runs
+simulation_frequency / policy_frequency frames a step) the shared Takeover object drives the
+ego, with RK4 sub-steps inside every frame, along the ego's lane continued along its route;
+the environment's traffic reacts to where it is. The episode ends ``duration`` seconds after
+the impact (truncated) or when the ego leaves the road (terminated, status "left_road"),
+whatever the environment's own ``duration`` or its ego's crashes say; a secondary collision is
+recorded and the ego drives on. ``info["recovery"]`` at the end holds the recovery metrics;
+``info["env_terminated"]``, ``info["env_truncated"]`` say what the environment itself said (with
+``collision.enabled = False`` the episode is a baseline of the same length).
+
+How: at reset the ego's class is swapped for a subclass of its own (MDPVehicle, Vehicle,
+BicycleVehicle, ...) whose ``act``/``step`` hand over to the Takeover once it exists, and the
+road's class for a subclass of its own whose ``act`` starts the takeover at the impact frame
+and whose ``step`` watches the traffic after every frame. Nothing changes before the impact.
+
+Actions: ``highway.action_mode = "heuristic"`` (any ``control.kind`` but an agent's): the
+environment's own action space, passed on unchanged (after the impact the ego ignores it).
+``"agent"``: Box(2) a = (steering, force) in [-1, 1]² after the impact, steering =
+a0·steer_limit_deg (left positive), tractive force = F_i + a1·force_limit_n, so a zero action
+is "no control"; before it the ego drives under its environment's own behaviour (the
+environment gets its idle action: IDLE for meta-actions, zeros for continuous ones).
+
+Observation: a Dict, ``"env"``: the environment's own observation; ``"recovery"``: Box(4)
+float32 [e_y (m, left of the path positive), e_ψ (rad), vy (m/s, left positive), wz (rad/s,
+counter-clockwise)], in the world frame (DESIGN §2). Before the impact e_y, e_ψ are against the
+ego's current lane and vy = wz = 0.
+
+Reward: the environment's own before the impact; after it, minus the lateral and heading
+errors in units of their recovery thresholds (halved) and minus 1 a new secondary collision.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.envs.common.action import (
+    ContinuousAction,
+    DiscreteMetaAction,
+    MultiAgentAction,
+)
+from highway_env.road.lane import StraightLane
+from highway_env.road.road import Road
+
+from postcrash.contacts import ContactLog
+from postcrash.control import ControlSpec, RecoveryLaw
+from postcrash.errors import InputError
+from postcrash.highway.frames import from_highway, to_highway
+from postcrash.highway.road import FastRoad
+from postcrash.path import PS, ReferencePath, wrap_angle
+from postcrash.scenario import HIGHWAY_ENV_KEYS, Scenario, from_keywords, validate
+from postcrash.takeover import EgoState, Takeover
+
+SOURCE = "postcrash.highway.CollisionInjection"
+STATUS_LEFT_ROAD = "left_road"
+TAKEOVER_COLOR = (230, 120, 0)  # the ego while postcrash drives it
+_LANE_SAMPLE_M = 1.0  # spacing of the points of a curved lane's reference polyline
+_PATH_BEHIND_M = 30.0  # the reference path starts this far behind the ego
+_PATH_MARGIN_M = 200.0  # and reaches this far beyond the recovery's duration at its speed
+_JOIN_M = 1.0  # lanes of a route that end and start this close are one continuous lane
+_LANE_CHANGE_M = 10.0  # the length of a lane change on the route, beyond the gap
+# The ego has left the road when its centre is this far outside every lane: half a lane (4 m
+# in highway-env) beyond the edge, the whole vehicle is off the road's surface.
+_OFF_ROAD_M = 2.0
+_CLOSURE_GAP_M = 20.0  # a path round a closed track ends this far short of its start
+# [highway] keys that make the environment, not the wrapper.
+_ENV_MAKING_KEYS = ("env", "seed", "config", *HIGHWAY_ENV_KEYS)
+
+
+class LanePath(ReferencePath):
+    """A lane's smoothed centreline whose direction between its points (a metre apart) is
+    interpolated, as its curvature is: on a roundabout's 20 m ring the direction of the
+    segment through the nearest point alone is off by up to ±1.2°, a saw-tooth in e_ψ beside
+    the 2° recovery threshold."""
+
+    def errors(self, x: np.ndarray, y: np.ndarray,
+               psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lateral, heading_error = super().errors(x, y, psi)
+        if not self.curvature.any():
+            return lateral, heading_error
+        station = np.vectorize(self.station)(x, y)
+        heading = np.interp(station, self.table()[:, PS], self.heading_at_points)
+        return lateral, wrap_angle(np.asarray(psi) - heading)
+
+
+class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
+    """``CollisionInjection(env, **scenario)``: the scenario file's keys as keywords, with the
+    same names, defaults and validation (``duration=20.0`` of recovery after the impact,
+    ``substep``, ``log_interval``; sections as dicts: ``collision={"time": 5.0, "vy0": 2.0,
+    "wz0": 0.1, "enabled": True}``, ``control={"kind": "feedback"}``, ``vehicle``, ``model``,
+    ``metrics``, ``highway`` for the wrapper's options: action_mode, steer_limit_deg,
+    force_limit_n, neighbour_radius, ego_speed, ego_clearance_m). Bad keywords raise
+    ``postcrash.errors.InputError`` naming the key."""
+
+    def __init__(self, env: gymnasium.Env, **scenario: Any) -> None:
+        gymnasium.utils.RecordConstructorArgs.__init__(self, **scenario)
+        gymnasium.Wrapper.__init__(self, env)
+        base = _highway_env(env)
+        highway = dict(scenario.get("highway") or {})
+        for key in _ENV_MAKING_KEYS:
+            if key in highway and key not in ("simulation_frequency", "policy_frequency"):
+                raise InputError(f"{SOURCE}: highway.{key}: makes the environment; expected "
+                                 "it in gymnasium.make's config, not in the wrapper's")
+        if scenario.get("backend", "highway") != "highway":
+            raise InputError(f"{SOURCE}: backend = {scenario['backend']!r}: expected "
+                             "'highway'")
+        keywords = {**scenario, "backend": "highway", "highway": highway}
+        self._setup(from_keywords(keywords, SOURCE, **_frequencies(base)))
+
+    @classmethod
+    def for_scenario(cls, env: gymnasium.Env, scenario: Scenario,
+                     source: str = "scenario") -> CollisionInjection:
+        """The wrapper for a loaded scenario (``postcrash run``), checked again against the
+        environment it wraps (its frequencies); errors name ``source``."""
+        data = scenario.model_dump()
+        data["highway"] = {k: v for k, v in (data["highway"] or {}).items()
+                           if v is not None and (k not in _ENV_MAKING_KEYS or k in (
+                               "simulation_frequency", "policy_frequency"))}
+        checked = validate(data, source, context=_frequencies(_highway_env(env)))
+        self = cls.__new__(cls)
+        gymnasium.utils.RecordConstructorArgs.__init__(self, **data)
+        gymnasium.Wrapper.__init__(self, env)
+        self._setup(checked)
+        return self
+
+    def _setup(self, scenario: Scenario) -> None:
+        base = _highway_env(self.env)
+        self.scenario = scenario
+        hw = scenario.highway
+        self.options = hw
+        collision = scenario.collision
+        frequency = base.config["simulation_frequency"]
+        self.frame_s = 1.0 / frequency
+        self.impact_frame = round(collision.time * frequency)
+        self.end_frame = self.impact_frame + round(scenario.duration * frequency)
+        self._vehicle = scenario.vehicle.params()
+        self._control = scenario.control.spec()
+        if hw.action_mode == "agent":
+            self._control = ControlSpec(
+                kind="external", law=RecoveryLaw(kind="external", f_i=self._control.law.f_i))
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self._thresholds = scenario.metrics.thresholds()
+        self.observation_space = spaces.Dict({
+            "env": self.env.observation_space,
+            "recovery": spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float32),
+        })
+        self._lane_paths: dict[tuple, LanePath] = {}
+        self.takeover: Takeover | None = None
+
+    # --- the episode ------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        base = _highway_env(self.env)
+        if len(base.controlled_vehicles) != 1:
+            raise ValueError(f"{SOURCE}: the environment has {len(base.controlled_vehicles)} "
+                             "controlled vehicles; the wrapper takes over one ego")
+        self._lane_paths = {}
+        self.takeover = None
+        self.reference: ReferencePath | None = None
+        self.impact_time: float | None = None
+        self.impact_lane = None
+        self.contacts = ContactLog()
+        self.max_neighbour_decel_mps2 = 0.0
+        self.status: str | None = None
+        self._new_contacts = 0
+        self._agent_action = np.zeros(2)
+        ego, road = base.vehicle, base.road
+        ego.__class__ = _recovering_vehicle(type(ego))
+        ego.postcrash = self
+        road.__class__ = _recovering_road(type(road))
+        road.postcrash = self
+        if self._arrange_scene(base):
+            obs = base.observation_type.observe()
+        return self._observation(obs), info
+
+    def step(self, action):
+        base = _highway_env(self.env)
+        if self.options.action_mode == "agent":
+            self._agent_action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+            if self.takeover is not None:
+                self._apply_agent_action()
+            action = env_idle_action(base)
+        obs, reward, env_terminated, env_truncated, info = self.env.step(action)
+        if self.takeover is not None:
+            reward = self._recovery_reward()
+        # Neither the environment's own duration nor its ego's crash ends the episode (a
+        # baseline without the impact runs as long): the recovery's end does.
+        terminated = self.status == STATUS_LEFT_ROAD
+        truncated = base.steps >= self.end_frame and not terminated
+        info = {**info, "takeover": self.takeover is not None,
+                "secondary_collisions": len(self.contacts.contacts),
+                "env_terminated": bool(env_terminated), "env_truncated": bool(env_truncated)}
+        if self.takeover is not None:
+            if "crashed" in info:
+                info["crashed"] = False
+            if terminated or truncated:
+                info["recovery"] = self.recovery_metrics()
+        return self._observation(obs), reward, terminated, truncated, info
+
+    # --- the scene at reset ---------------------------------------------------------------------
+
+    def _arrange_scene(self, base: AbstractEnv) -> bool:
+        """The wrapper's scene options (highway.ego_speed, ego_clearance_m); True if it moved
+        anything."""
+        ego = base.vehicle
+        changed = False
+        if self.options.ego_speed is not None:
+            speed = self.options.ego_speed
+            ego.speed = speed
+            if hasattr(ego, "speed_to_index"):  # MDPVehicle: a target speed is an index
+                ego.target_speeds = np.unique(np.append(ego.target_speeds, speed))
+                ego.speed_index = ego.speed_to_index(speed)
+                ego.target_speed = ego.index_to_speed(ego.speed_index)
+            elif hasattr(ego, "target_speed"):
+                ego.target_speed = speed
+            changed = True
+        if self.options.ego_clearance_m is not None:
+            changed |= self._clear_ahead(base, self.options.ego_clearance_m)
+        return changed
+
+    def _clear_ahead(self, base: AbstractEnv, clearance: float) -> bool:
+        """Vehicles ahead in the ego's lane start at least ``clearance`` ahead and aim at least
+        3 m/s faster than the ego: it holds its speed up to the impact (the paper's presets
+        are made for 30 m/s), it must not close on a slower leader before it."""
+        ego = base.vehicle
+        lane = base.road.network.get_lane(ego.lane_index)
+        s_ego = lane.local_coordinates(ego.position)[0]
+        ahead = [v for v in base.road.vehicles if v is not ego and v.lane_index == ego.lane_index
+                 and lane.local_coordinates(v.position)[0] > s_ego]
+        if not ahead:
+            return False
+        nearest = min(lane.local_coordinates(v.position)[0] for v in ahead) - s_ego
+        shift = max(0.0, clearance - nearest)
+        for v in ahead:
+            s, r = lane.local_coordinates(v.position)
+            v.position = np.array(lane.position(s + shift, r))
+            if hasattr(v, "target_speed"):
+                v.target_speed = max(v.target_speed, ego.speed + 3.0)
+            v.on_state_update()
+        return True
+
+    # --- one frame: the road calls these ----------------------------------------------------------
+
+    def _before_frame(self, base: AbstractEnv) -> None:
+        c = self.scenario.collision
+        if self.takeover is None and c.enabled and base.steps == self.impact_frame:
+            self._impact(base)
+
+    def _after_frame(self, base: AbstractEnv) -> None:
+        if self.takeover is None:
+            return
+        ego = base.vehicle
+        # highway-env marks a colliding vehicle crashed and freezes it: the model drives on,
+        # and the collision is recorded below.
+        ego.crashed = False
+        ego.impact = None
+        ex, ey, epsi = from_highway(*ego.position, ego.heading)
+        others = []
+        radius = self.options.neighbour_radius
+        for i, v in enumerate(base.road.vehicles):
+            if v is ego or np.linalg.norm(v.position - ego.position) > radius:
+                continue
+            self.max_neighbour_decel_mps2 = max(self.max_neighbour_decel_mps2,
+                                                -float(v.action.get("acceleration", 0.0)))
+            others.append((f"vehicle_{i}", *from_highway(*v.position, v.heading),
+                           v.LENGTH, v.WIDTH))
+        before = len(self.contacts.contacts)
+        t = (base.steps + 1) * self.frame_s - self.impact_time
+        self.contacts.observe(t, (ex, ey, epsi, ego.LENGTH, ego.WIDTH), others)
+        self._new_contacts += len(self.contacts.contacts) - before
+        if self.status is None and not _on_road(base.road, ego):
+            self.status = STATUS_LEFT_ROAD
+
+    def _drive(self, ego, dt: float) -> None:
+        st = self.takeover.advance(dt)
+        x, y, heading = to_highway(st.x, st.y, st.psi)
+        ego.position = np.array([x, y])
+        ego.heading = heading
+        ego.speed = st.vx  # along the heading: what followers' IDM sees
+        if hasattr(ego, "lateral_speed"):  # BicycleVehicle's state
+            ego.lateral_speed, ego.yaw_rate = -st.vy, -st.wz
+        ego.impact = None
+        ego.crashed = False
+        ego.on_state_update()
+
+    def _impact(self, base: AbstractEnv) -> None:
+        ego = base.vehicle
+        sc = self.scenario
+        c = sc.collision
+        x, y, psi = from_highway(*ego.position, ego.heading)
+        self.impact_lane = ego.lane_index
+        self.reference = self._route_path(base, ego)
+        self.takeover = Takeover(
+            vehicle=self._vehicle, model=sc.model.name, control=self._control,
+            start=EgoState(vx=float(ego.speed), vy=c.vy0, wz=c.wz0, x=x, y=y, psi=psi),
+            substep=sc.substep, log_interval=sc.log_interval, duration=sc.duration,
+            reference=self.reference, thresholds=self._thresholds,
+            min_speed=sc.model.min_speed, tyres=sc.model.tyres)
+        if self.options.action_mode == "agent":
+            self._apply_agent_action()
+        ego.color = TAKEOVER_COLOR
+        self.impact_time = base.steps * self.frame_s
+
+    def _apply_agent_action(self) -> None:
+        a = self._agent_action
+        self.takeover.set_input(math.radians(a[0] * self.options.steer_limit_deg),
+                                a[1] * self.options.force_limit_n)
+
+    # --- the reference path -------------------------------------------------------------------
+
+    def _lane_path(self, base: AbstractEnv, lane_index) -> ReferencePath:
+        """A lane's centreline in the world frame (sampled, unless it is straight)."""
+        key = tuple(lane_index)
+        if key not in self._lane_paths:
+            lane = base.road.network.get_lane(lane_index)
+            self._lane_paths[key] = LanePath.smoothed(_centreline(lane, 0.0, lane.length))
+        return self._lane_paths[key]
+
+    def _route_path(self, base: AbstractEnv, vehicle) -> ReferencePath:
+        """The vehicle's lane continued along its route (or, without one, the lanes highway-env
+        would take next: the closest), from a little behind it to beyond the recovery."""
+        network = base.road.network
+        index = vehicle.lane_index
+        lane = network.get_lane(index)
+        start = max(0.0, lane.local_coordinates(vehicle.position)[0] - _PATH_BEHIND_M)
+        need = (_PATH_BEHIND_M + _PATH_MARGIN_M
+                + self.scenario.duration * max(float(vehicle.speed), 1.0))
+        route = list(getattr(vehicle, "route", None) or [])
+        spans, length = [[tuple(index), lane, start, lane.length]], lane.length - start
+        while length < need:
+            following = tuple(network.next_lane(index, route=route,
+                                                position=lane.position(lane.length, 0.0)))
+            # The end of the road, or a closed track (a ring, a racetrack) coming round again.
+            if following in [span[0] for span in spans]:
+                break
+            ahead = network.get_lane(following)
+            start = 0.0
+            if np.linalg.norm(lane.position(lane.length, 0.0) - ahead.position(0.0, 0.0)) \
+                    > _JOIN_M:
+                # The route changes lane here (a roundabout's exit from its inner lane): the
+                # path changes lane over _LANE_CHANGE_M, as a driver would.
+                spans[-1][3] = max(spans[-1][2], lane.length - 0.5 * _LANE_CHANGE_M)
+                start = min(ahead.length, 0.5 * _LANE_CHANGE_M)
+            index, lane = following, ahead
+            spans.append([index, lane, start, lane.length])
+            length += lane.length - start
+        _, first, first_start, _ = spans[0]
+        _, last, last_start, last_end = spans[-1]
+        if len(spans) > 1 and np.linalg.norm(last.position(last_end, 0.0)
+                                             - first.position(0.0, 0.0)) < _JOIN_M:
+            # Round a closed track: the path stops short of its own start.
+            spans[-1][3] = max(last_start, last_end - _CLOSURE_GAP_M)
+        self.path_lanes = [span[0] for span in spans]
+        pieces = [_centreline(lane, start, end) for _, lane, start, end in spans]
+        return LanePath.smoothed(_drop_repeats(np.concatenate(pieces)))
+
+    # --- what an agent sees and gets ------------------------------------------------------------
+
+    def recovery_state(self) -> np.ndarray:
+        """[e_y, e_ψ, vy, wz] of the ego (see the module's docstring)."""
+        base = _highway_env(self.env)
+        ego = base.vehicle
+        x, y, psi = from_highway(*ego.position, ego.heading)
+        path = self.reference or self._lane_path(base, ego.lane_index)
+        e_y, e_psi = path.errors(np.array([x]), np.array([y]), np.array([psi]))
+        if self.takeover is None:
+            return np.array([e_y[0], e_psi[0], 0.0, 0.0])
+        st = self.takeover.state
+        return np.array([e_y[0], e_psi[0], st.vy, st.wz])
+
+    def _observation(self, obs) -> dict:
+        return {"env": obs, "recovery": self.recovery_state().astype(np.float32)}
+
+    def _recovery_reward(self) -> float:
+        e_y, e_psi, _, _ = self.recovery_state()
+        th = self._thresholds
+        penalty = abs(e_y) / th.lateral_error_m + abs(e_psi) / math.radians(th.heading_error_deg)
+        collisions, self._new_contacts = self._new_contacts, 0
+        return float(-0.5 * penalty - collisions)
+
+    def recovery_metrics(self) -> dict[str, object]:
+        """The takeover's metrics and the host's (DESIGN §4)."""
+        ego = _highway_env(self.env).vehicle
+        record = self.takeover.metrics()
+        if self.status is not None:
+            record["status"] = self.status
+        record.update({
+            "impact_time_s": self.impact_time,
+            "vx0_mps": self.takeover.start.vx,
+            "lane_at_impact": list(self.impact_lane),
+            "lane_at_end": list(ego.lane_index),
+            # In the lane of the impact or in one its path continues into.
+            "back_in_original_lane": tuple(ego.lane_index) in self.path_lanes,
+            **self.contacts.record(),
+            "max_neighbour_decel_mps2": self.max_neighbour_decel_mps2,
+        })
+        return record
+
+
+def injection(env: gymnasium.Env) -> CollisionInjection:
+    """The CollisionInjection in a stack of wrappers (gymnasium.make adds its own)."""
+    while not isinstance(env, CollisionInjection):
+        if not isinstance(env, gymnasium.Wrapper):
+            raise ValueError("no CollisionInjection among the environment's wrappers")
+        env = env.env
+    return env
+
+
+def _highway_env(env: gymnasium.Env) -> AbstractEnv:
+    base = env.unwrapped
+    if not isinstance(base, AbstractEnv):
+        raise TypeError(f"{SOURCE}: {type(base).__name__} is not a highway-env environment")
+    if isinstance(base.action_type, MultiAgentAction) or \
+            base.config.get("controlled_vehicles", 1) != 1:
+        raise ValueError(f"{SOURCE}: {type(base).__name__} has several controlled vehicles; "
+                         "the wrapper takes over one ego")
+    return base
+
+
+def _frequencies(base: AbstractEnv) -> dict[str, int]:
+    c = base.config
+    return {"simulation_frequency": int(c["simulation_frequency"]),
+            "policy_frequency": int(c["policy_frequency"])}
+
+
+def env_idle_action(base: AbstractEnv):
+    """The environment's action that leaves its ego to its own behaviour."""
+    action_type = base.action_type
+    if isinstance(action_type, DiscreteMetaAction):
+        return action_type.actions_indexes["IDLE"]
+    if isinstance(action_type, ContinuousAction) and isinstance(base.action_space, spaces.Box):
+        return np.zeros(base.action_space.shape, dtype=base.action_space.dtype)
+    return None
+
+
+_VEHICLE_CLASSES: dict[type, type] = {}
+_ROAD_CLASSES: dict[type, type] = {}
+
+
+def _recovering_vehicle(cls: type) -> type:
+    """The ego's class with the takeover: its own ``act``/``step`` until the impact."""
+    if getattr(cls, "_postcrash_ego", False):
+        return cls
+    if cls not in _VEHICLE_CLASSES:
+        def act(self, action=None):
+            if self.postcrash.takeover is None:
+                super(recovering, self).act(action)
+
+        def step(self, dt):
+            if self.postcrash.takeover is None:
+                super(recovering, self).step(dt)
+            else:
+                self.postcrash._drive(self, dt)
+
+        recovering = type(f"Recovering{cls.__name__}", (cls,),
+                          {"act": act, "step": step, "_postcrash_ego": True,
+                           "__module__": __name__})
+        _VEHICLE_CLASSES[cls] = recovering
+    return _VEHICLE_CLASSES[cls]
+
+
+def _recovering_road(cls: type) -> type:
+    """The road's class with the impact before a frame and the watch after it; a plain Road
+    gets the vectorized neighbour search too (FastRoad: the same answers, faster)."""
+    if getattr(cls, "_postcrash_road", False):
+        return cls
+    if cls not in _ROAD_CLASSES:
+        bases = (FastRoad,) if cls is Road else (cls,)
+
+        def act(self):
+            env = self.postcrash.env.unwrapped
+            self.postcrash._before_frame(env)
+            super(recovering, self).act()
+
+        def step(self, dt):
+            super(recovering, self).step(dt)
+            self.postcrash._after_frame(self.postcrash.env.unwrapped)
+
+        recovering = type(f"Recovering{cls.__name__}", bases,
+                          {"act": act, "step": step, "_postcrash_road": True,
+                           "__module__": __name__})
+        _ROAD_CLASSES[cls] = recovering
+    return _ROAD_CLASSES[cls]
+
+
+def _on_road(road: Road, vehicle) -> bool:
+    """Its centre within _OFF_ROAD_M of some lane of the network: its own (the closest, by
+    highway-env's measure that weighs the heading in) first, then any. (A route's lanes do not
+    always join: a roundabout's exit starts a little outside its ring.)"""
+    if vehicle.lane.on_lane(vehicle.position, margin=_OFF_ROAD_M):
+        return True
+    return any(lane.on_lane(vehicle.position, margin=_OFF_ROAD_M)
+               for lane in road.network.lanes_list())
+
+
+def _centreline(lane, start: float, end: float) -> np.ndarray:
+    """World-frame points of a lane's centreline from station ``start`` to ``end``."""
+    if isinstance(lane, StraightLane):
+        s = np.array([start, end])
+    else:
+        s = np.linspace(start, end, max(2, int((end - start) / _LANE_SAMPLE_M) + 1))
+    return np.array([from_highway(*lane.position(si, 0.0), 0.0)[:2] for si in s])
+
+
+def _drop_repeats(points: np.ndarray) -> np.ndarray:
+    """Consecutive lanes share their end points: one of each."""
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return points[np.concatenate([[True], step > 1e-6])]

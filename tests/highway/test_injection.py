@@ -1,0 +1,218 @@
+"""CollisionInjection on highway-env's own environments, real highway-env throughout: the episode
+runs to the recovery's end, the traffic reacts, the feedback recovers on straight and curved
+roads, nothing changes before the impact, gymnasium's checker passes."""
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import postcrash  # noqa: F401  (registers the environment)
+from postcrash.errors import InputError
+from postcrash.highway import CollisionInjection
+from postcrash.highway.injection import env_idle_action
+
+SEED = 1
+# Seeds with a vehicle near the ego at the impact (roundabout-v0 has four others).
+SEEDS = {"roundabout-v0": 4}
+SUB_15HZ = 1.0 / 900.0  # 60 sub-steps a 15 Hz frame
+# Impacts that make sense at each environment's speeds (the ego's, under its own control): a
+# few m/s of lateral velocity at 24-30 m/s on the straight roads, 1-1.5 m/s at 8-16 m/s.
+CASES = {
+    # env: (config, impact time s, vy0 m/s, wz0 rad/s, recovery s, substep s, metrics)
+    "highway-v0": ({"vehicles_count": 10}, 2.0, 6.0, 0.1, 4.0, SUB_15HZ, {}),
+    # At 12 s the ego (25 m/s) has caught up with the traffic highway-env places ahead of it.
+    "highway-fast-v0": ({}, 12.0, 8.0, 0.1, 4.0, 0.001, {}),
+    "merge-v0": ({}, 1.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
+    "two-way-v0": ({}, 1.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
+    "exit-v0": ({}, 2.0, 6.0, 0.1, 4.0, 0.001, {}),
+    "u-turn-v0": ({}, 2.0, 1.5, 0.0, 4.0, SUB_15HZ, {}),
+    "intersection-v0": ({}, 1.0, 1.5, 0.0, 4.0, SUB_15HZ, {}),
+    # On the 24 m ring the body corners 2.7° inside the lane (the CG's sideslip ~ lr / R):
+    # the default 2° heading threshold cannot hold there, impact or not (tested below).
+    "roundabout-v0": ({}, 4.0, 1.0, 0.0, 4.0, SUB_15HZ, {"heading_error_deg": 4.0}),
+    "racetrack-v0": ({}, 1.0, 1.0, 0.0, 3.0, SUB_15HZ, {}),
+}
+STRAIGHT = ["highway-fast-v0", "merge-v0", "two-way-v0", "exit-v0"]
+CURVED = ["roundabout-v0"]
+# The traffic meets the ego within the recovery in these (racetrack's two other cars are far).
+WITH_TRAFFIC = ["highway-fast-v0", "merge-v0", "two-way-v0", "roundabout-v0"]
+
+
+def wrap(env_id, enabled=True, **keywords):
+    config, time, vy0, wz0, duration, substep, metrics = CASES[env_id]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # "merge-v0 is out of date"
+        base = gym.make(env_id, config=config)
+    scenario = {"duration": duration, "substep": substep, "metrics": metrics,
+                "collision": {"time": time, "vy0": vy0, "wz0": wz0, "enabled": enabled},
+                "control": {"kind": "feedback"}, **keywords}
+    return CollisionInjection(base, **scenario)
+
+
+def episode(env, seed=SEED):
+    """Run with the idle action; the per-step log of the other vehicles and the last info."""
+    env.reset(seed=seed)
+    road_vehicles = env.unwrapped.road.vehicles
+    action = env_idle_action(env.unwrapped)
+    steps = []
+    while True:
+        _, _, terminated, truncated, info = env.step(action)
+        ego = env.unwrapped.vehicle
+        steps.append([(v.position.copy(), float(v.action.get("acceleration", 0.0)))
+                      for v in road_vehicles if v is not ego])
+        if terminated or truncated:
+            return {"info": info, "terminated": terminated, "truncated": truncated,
+                    "steps": steps, "frames": env.unwrapped.steps, "env": env}
+
+
+@pytest.fixture(scope="module")
+def runs():
+    cache = {}
+
+    def get(env_id, enabled=True):
+        if (env_id, enabled) not in cache:
+            cache[env_id, enabled] = episode(wrap(env_id, enabled), SEEDS.get(env_id, SEED))
+        return cache[env_id, enabled]
+
+    return get
+
+
+@pytest.mark.parametrize("env_id", list(CASES))
+def test_an_impact_runs_to_the_end_of_the_recovery_with_finite_metrics(runs, env_id):
+    run = runs(env_id)
+    env = run["env"]
+    recovery = run["info"]["recovery"]
+    assert run["truncated"] and not run["terminated"], recovery["status"]
+    # The environment's own duration (roundabout-v0: 11 s, u-turn-v0: 10 s) or a crash does
+    # not end it: the recovery does, to the frame.
+    assert run["frames"] == env.end_frame
+    assert env.takeover.t == pytest.approx(env.scenario.duration)
+    assert recovery["impact_time_s"] == pytest.approx(env.scenario.collision.time)
+    for key, value in recovery.items():
+        if isinstance(value, float):
+            assert math.isfinite(value), key
+    trajectory = env.takeover.trajectory()
+    for name, column in trajectory.items():
+        assert np.isfinite(column).all(), name
+    assert not env.unwrapped.vehicle.crashed
+
+
+@pytest.mark.parametrize("env_id", WITH_TRAFFIC)
+def test_the_traffic_reacts_to_the_impact(runs, env_id):
+    hit, calm = runs(env_id), runs(env_id, enabled=False)
+    moved = braked = 0.0
+    for a, b in zip(hit["steps"], calm["steps"], strict=False):
+        for (pa, acc_a), (pb, acc_b) in zip(a, b, strict=True):
+            moved = max(moved, float(np.linalg.norm(pa - pb)))
+            braked = max(braked, acc_b - acc_a)
+    # Some vehicle brakes harder or drives elsewhere than without the impact, same seed.
+    assert moved > 0.5 or braked > 0.5, (moved, braked)
+
+
+@pytest.mark.parametrize("env_id", STRAIGHT + CURVED)
+def test_feedback_recovers_after_a_modest_impact(runs, env_id):
+    recovery = runs(env_id)["info"]["recovery"]
+    assert recovery["recovered"] is True, recovery
+    assert recovery["status"] == "ok"
+    assert abs(recovery["final_lateral_error_m"]) < 0.5
+
+
+def test_the_impact_takes_the_ego_off_its_path_on_the_straight_road(runs):
+    recovery = runs("highway-fast-v0")["info"]["recovery"]
+    assert recovery["peak_lateral_deviation_m"] > 0.5
+    assert recovery["back_in_original_lane"] is True
+
+
+def test_on_the_roundabout_ring_the_path_follows_the_lanes_curve(runs):
+    env = runs("roundabout-v0")["env"]
+    trajectory = env.takeover.trajectory()
+    assert env.impact_lane[:2] == ("se", "ex")  # a ring segment (CircularLane)
+    late = trajectory["t"] >= 1.0
+    assert np.abs(trajectory["lateral_error"][late]).max() < 0.1
+    # It turns with the ring: about 8 m/s over 24 m.
+    assert np.median(trajectory["wz"][late]) == pytest.approx(8.0 / 24.0, rel=0.1)
+    # Its heading error settles at the body's steady sideslip, which the default 2° threshold
+    # would reject: the reason for the 4° in CASES.
+    e_psi = trajectory["heading_error"][late]
+    assert 2.0 < np.degrees(np.abs(e_psi)).mean() < 4.0
+
+
+def test_before_the_impact_the_environment_runs_as_without_the_wrapper():
+    # highway-fast-v0: 5 Hz frames, 1 Hz policy; the impact at 2.4 s is frame 12, inside the
+    # third policy step.
+    config = {"vehicles_count": 10}
+    raw = gym.make("highway-fast-v0", config=config)
+    wrapped = CollisionInjection(gym.make("highway-fast-v0", config=config), duration=2.6,
+                                 collision={"time": 2.4, "vy0": 3.0},
+                                 control={"kind": "feedback"})
+    frames = []
+    obs_raw, _ = raw.reset(seed=5)
+    ego = raw.unwrapped.vehicle
+    own_step = ego.step
+
+    def logged(dt):
+        own_step(dt)
+        frames.append(ego.position.copy())
+
+    ego.step = logged
+    obs, _ = wrapped.reset(seed=5)
+    np.testing.assert_array_equal(obs["env"], obs_raw)
+    idle = env_idle_action(raw.unwrapped)
+    for _ in range(2):
+        obs_raw, reward_raw, *_ = raw.step(idle)
+        obs, reward, *_ = wrapped.step(idle)
+        np.testing.assert_array_equal(obs["env"], obs_raw)
+        assert reward == reward_raw
+    assert wrapped.takeover is None
+    raw.step(idle)
+    wrapped.step(idle)
+    start = wrapped.takeover.start
+    # Taken over at the frame of the impact, from where the ego was then without the wrapper.
+    assert wrapped.impact_time == pytest.approx(2.4)
+    assert (start.x, -start.y) == pytest.approx(tuple(frames[11]), abs=1e-9)
+    assert wrapped.unwrapped.vehicle.color == (230, 120, 0)
+
+
+@pytest.mark.parametrize("env_id", ["highway-fast-v0", "roundabout-v0", "racetrack-v0",
+                                    "intersection-v0"])
+def test_gymnasium_env_checker_passes_on_wrapped_environments(env_id):
+    env = wrap(env_id)
+    check_env(env, skip_render_check=True)
+
+
+def test_an_environment_with_several_egos_is_refused():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        base = gym.make("intersection-multi-agent-v0")
+    with pytest.raises(ValueError, match="several controlled vehicles"):
+        CollisionInjection(base)
+
+
+@pytest.mark.parametrize(("keywords", "needle"), [
+    ({"collision": {"vy0": "fast"}}, "collision.vy0"),
+    ({"collision": {"tme": 5.0}}, "collision.tme: unknown key"),
+    ({"duration": -1.0}, "duration"),
+    ({"control": {"kind": "magic"}}, "control.kind"),
+    ({"highway": {"lanes_count": 3}}, "highway.lanes_count"),
+    ({"highway": {"simulation_frequency": 10}}, "highway.simulation_frequency"),
+    # 5 Hz frames: 0.3 s is not a whole number of them.
+    ({"collision": {"time": 0.3}}, "collision.time = 0.3: expected a whole number of frames"),
+    # 1 Hz policy: the recovery must end on a policy step.
+    ({"collision": {"time": 2.2}, "duration": 3.0}, "duration = 3.0"),
+])
+def test_bad_keywords_name_the_key(keywords, needle):
+    base = gym.make("highway-fast-v0")
+    with pytest.raises(InputError, match=needle.replace(".", r"\.")) as e:
+        CollisionInjection(base, **keywords)
+    assert "postcrash.highway.CollisionInjection" in str(e.value)
+
+
+def test_a_frame_that_is_not_a_whole_number_of_substeps_is_refused():
+    base = gym.make("roundabout-v0")  # 15 Hz: 1/15 s is not a whole number of 1 ms
+    with pytest.raises(InputError, match="simulation_frequency = 15") as e:
+        CollisionInjection(base, collision={"time": 1.0})
+    assert "1/1200 s" in str(e.value)
