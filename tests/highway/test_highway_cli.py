@@ -1,6 +1,9 @@
 """postcrash run and postcrash video on the highway-env scenarios, as a user runs them."""
 
 import json
+import os
+import subprocess
+import sys
 
 import imageio.v2 as imageio
 import numpy as np
@@ -10,6 +13,8 @@ import pytest
 from postcrash.scenario import load_scenario
 
 from ..conftest import SCENARIOS, run_cli
+
+TAKEOVER_COLOR = np.array([230, 120, 0])
 
 LANE_HALF_WIDTH_M = 2.0  # highway-env's lanes are 4 m wide
 
@@ -30,8 +35,12 @@ def test_run_pushes_the_ego_off_and_it_recovers(tmp_path, case):
 def test_video_shows_the_whole_episode(tmp_path):
     scenario = SCENARIOS / "highway_case1.toml"
     out = tmp_path / "out.mp4"
-    r = run_cli("video", scenario, "-o", out)
+    # As on a server or in CI, without a session's XDG_RUNTIME_DIR: SDL would complain.
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    r = subprocess.run([sys.executable, "-m", "postcrash", "video", str(scenario), "-o",
+                        str(out)], capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
     s = load_scenario(scenario)
     episode_s = s.collision.time + s.duration
     fps = s.highway.simulation_frequency
@@ -48,6 +57,31 @@ def test_video_shows_the_whole_episode(tmp_path):
     e_y = pq.read_table(run / "trajectory.parquet").column("lateral_error").to_numpy()
     assert e_y.max() > LANE_HALF_WIDTH_M and abs(e_y[-1]) < 0.5
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.mp4")]
+
+
+def test_roundabout_scenario_recovers_and_its_video_shows_the_takeover(tmp_path):
+    scenario = SCENARIOS / "highway_roundabout.toml"
+    r = run_cli("run", scenario, "-o", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["recovered"] is True and metrics["status"] == "ok"
+    assert metrics["lane_at_impact"][:2] == ["se", "ex"]  # on the ring
+    assert metrics["vx0_mps"] == pytest.approx(8.0, abs=0.5)
+    out = tmp_path / "rb.mp4"
+    r = run_cli("video", scenario, "-o", out)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    s = load_scenario(scenario)
+    reader = imageio.get_reader(out)
+    assert reader.get_meta_data()["fps"] == 15  # roundabout-v0's frames, real time
+    def orange(frame):  # pixels of the taken-over ego (video compression blurs the colour)
+        return int((np.abs(frame.astype(np.int16) - TAKEOVER_COLOR).max(axis=2) < 40).sum())
+
+    counts = [orange(frame) for frame in reader]
+    reader.close()
+    impact = round(s.collision.time * 15)
+    assert len(counts) >= impact + s.duration * 15
+    assert counts[impact - 5] == 0
+    assert min(counts[impact + 2:]) > 20
 
 
 def test_video_needs_a_highway_scenario(tmp_path):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 
 import gymnasium
@@ -62,8 +63,11 @@ def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict
             scenario = scenario.model_copy(update={"highway": hw.model_copy(
                 update={key: value})})
             hw = scenario.highway
-    base = gymnasium.make(hw.env, config=env_config(scenario, overrides),
-                          render_mode=render_mode)
+    with warnings.catch_warnings():
+        # "roundabout-v0 is out of date": the scenario names the version it means.
+        warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
+        base = gymnasium.make(hw.env, config=env_config(scenario, overrides),
+                              render_mode=render_mode)
     return CollisionInjection.for_scenario(base, scenario, source)
 
 
