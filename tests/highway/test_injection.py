@@ -26,7 +26,7 @@ CASES = {
     "highway-v0": ({"vehicles_count": 10}, 2.0, 6.0, 0.1, 4.0, SUB_15HZ, {}),
     # At 12 s the ego (25 m/s) has caught up with the traffic highway-env places ahead of it.
     "highway-fast-v0": ({}, 12.0, 8.0, 0.1, 4.0, 0.001, {}),
-    "merge-v0": ({}, 1.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
+    "merge-v0": ({}, 2.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
     "two-way-v0": ({}, 1.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
     "exit-v0": ({}, 2.0, 6.0, 0.1, 4.0, 0.001, {}),
     "u-turn-v0": ({}, 2.0, 1.5, 0.0, 4.0, SUB_15HZ, {}),
@@ -55,6 +55,9 @@ def wrap(env_id, enabled=True, **keywords):
 
 def episode(env, seed=SEED):
     """Run with the idle action; the per-step log of the other vehicles and the last info."""
+    # highway-env's vehicles without a route pick their next road with numpy's global
+    # generator: seeded too, an episode with the impact and one without differ by it alone.
+    np.random.seed(seed)
     env.reset(seed=seed)
     road_vehicles = env.unwrapped.road.vehicles
     action = env_idle_action(env.unwrapped)
