@@ -107,8 +107,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         highway = dict(scenario.get("highway") or {})
         for key in _ENV_MAKING_KEYS:
             if key in highway and key not in ("simulation_frequency", "policy_frequency"):
+                where = "env.reset(seed=...)" if key == "seed" else "gymnasium.make's config"
                 raise InputError(f"{SOURCE}: highway.{key}: makes the environment; expected "
-                                 "it in gymnasium.make's config, not in the wrapper's")
+                                 f"it in {where}, not in the wrapper's keywords")
         if scenario.get("backend", "highway") != "highway":
             raise InputError(f"{SOURCE}: backend = {scenario['backend']!r}: expected "
                              "'highway'")
