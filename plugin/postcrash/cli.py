@@ -161,7 +161,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         else:
             from postcrash.highway.run import record_video
 
-            frames, seconds = record_video(scenario, args.output)
+            frames, seconds = record_video(scenario, args.output, source=str(args.scenario))
         print(f"{scenario.name}: {frames} frames, {seconds:.1f} s -> {args.output}")
         return EXIT_OK
     if args.command == "batch":

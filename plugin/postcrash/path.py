@@ -67,6 +67,10 @@ class ReferencePath:
         self._vertex_dir = bisector / norm[:, None]
         vertex = np.concatenate([[True], keep])
         self.points = pts[vertex]
+        # A smoothed path knows its direction at its points: between them it is interpolated
+        # (a polyline's is its segment's; on a 20 m ring points a metre apart would make it a
+        # ±1.2° saw-tooth).
+        self._interpolated = heading is not None
         if heading is None:
             inner = np.arctan2(self._vertex_dir[:, 1], self._vertex_dir[:, 0])
             heading = np.unwrap(np.concatenate([self._heading[:1], inner, self._heading[-1:]]))
@@ -123,6 +127,12 @@ class ReferencePath:
         seg = int(np.argmin(np.hypot(lateral, np.clip(along, lo, hi) - along)))
         return float(self._station0[seg] + np.clip(along[seg], lo[seg], hi[seg]))
 
+    def curvature_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """κ of the path at the projections of the points (0 on a path without curvature)."""
+        if not self.curvature.any():
+            return np.zeros(np.shape(x))
+        return np.interp(np.vectorize(self.station)(x, y), self.table()[:, PS], self.curvature)
+
     def yaw_rate_error(self, x: np.ndarray, y: np.ndarray, psi: np.ndarray, vx: np.ndarray,
                        vy: np.ndarray, wz: np.ndarray) -> np.ndarray:
         """wz minus the path's turn rate at the car's speed along it, κ·s' with
@@ -166,7 +176,13 @@ class ReferencePath:
         seg = np.argmin(distance, axis=-1)
         pick = seg[..., None]
         lateral_error = np.take_along_axis(lateral, pick, axis=-1)[..., 0]
-        heading = self._heading[seg]
+        if self._interpolated:
+            share = np.clip(np.take_along_axis(along, pick, axis=-1)[..., 0]
+                            / self._length[seg], 0.0, 1.0)
+            h = self.heading_at_points
+            heading = h[seg] + share * (h[seg + 1] - h[seg])
+        else:
+            heading = self._heading[seg]
         # Nearest to a vertex (outside a corner): the distance to it, on the side given by the
         # bisector there, and the bisector's direction.
         beyond_seg = np.take_along_axis(beyond, pick, axis=-1)[..., 0]
@@ -181,7 +197,8 @@ class ReferencePath:
             side = np.where(vdir[..., 0] * py - vdir[..., 1] * px < 0.0, -1.0, 1.0)
             corner_error = side * np.take_along_axis(distance, pick, axis=-1)[..., 0]
             lateral_error = np.where(at_vertex, corner_error, lateral_error)
-            heading = np.where(at_vertex, np.arctan2(vdir[..., 1], vdir[..., 0]), heading)
+            if not self._interpolated:
+                heading = np.where(at_vertex, np.arctan2(vdir[..., 1], vdir[..., 0]), heading)
         return lateral_error, wrap_angle(np.asarray(psi) - heading)
 
 

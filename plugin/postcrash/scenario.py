@@ -685,7 +685,7 @@ def _describe(err: dict, source: str) -> str:
     for part in err["loc"]:
         if isinstance(part, int):
             loc[-1] += f"[{part}]"
-        elif not (part.endswith("Section") or part.startswith("list[")):
+        elif not (part.endswith("Section") or part.startswith(("list[", "function-"))):
             loc.append(part)
     if err["type"] == "value_error":
         # Our own checks: "key|value|expected", the key relative to the section that raised.

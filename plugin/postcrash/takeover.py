@@ -17,7 +17,7 @@ from postcrash.control import ControlSpec, pack
 from postcrash.control import layout as L
 from postcrash.control.feedback import jacobian
 from postcrash.metrics import Thresholds, as_record, recovery_metrics
-from postcrash.path import ReferencePath
+from postcrash.path import ReferencePath, wrap_angle
 from postcrash.vehicle import VehicleParams
 
 DEFAULT_THRESHOLDS = Thresholds()
@@ -56,6 +56,15 @@ def steps_in(interval: float, substep: float, what: str) -> int:
     if n < 1 or not math.isclose(n * substep, interval, rel_tol=1e-9, abs_tol=1e-12):
         raise ValueError(f"{what} = {interval} s is not a whole number of {substep} s sub-steps")
     return n
+
+
+def cornering_sideslip(kappa: np.ndarray, vx: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """The CG's sideslip atan(vy/vx) of steady cornering on curvature κ at speed vx, on the
+    linear single-track model: β = κ·(lr − m·lf·vx² / (L·Cr)), Cr = 2·Cαr the rear axle's
+    stiffness (the body points inside the curve at low speed, outside it at high)."""
+    wheelbase = vehicle.lf + vehicle.lr
+    return kappa * (vehicle.lr - vehicle.m * vehicle.lf * vx * vx
+                    / (wheelbase * 2.0 * vehicle.c_ar))
 
 
 def slide_bound(vy0: float, vehicle: VehicleParams) -> float:
@@ -198,6 +207,13 @@ class Takeover:
 
     def metrics(self) -> dict[str, object]:
         tr = self.trajectory()
+        # On a curve a car on its path is not parallel to it: its CG slips at the steady
+        # cornering sideslip. The recovery's heading error is taken from that attitude
+        # (on a straight path it is the heading error, bit for bit).
+        if self._reference.curvature.any():
+            kappa = self._reference.curvature_at(tr["x"], tr["y"])
+            tr["heading_error"] = wrap_angle(tr["heading_error"] + cornering_sideslip(
+                kappa, tr["vx"], self.vehicle))
         e_wz = self._reference.yaw_rate_error(tr["x"], tr["y"], tr["psi"], tr["vx"], tr["vy"],
                                               tr["wz"])
         record = as_record(recovery_metrics(

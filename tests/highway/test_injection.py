@@ -17,29 +17,33 @@ from postcrash.highway.injection import env_idle_action
 
 SEED = 1
 # Seeds with a vehicle near the ego at the impact (roundabout-v0 has four others).
-SEEDS = {"roundabout-v0": 4}
+SEEDS = {"roundabout-v0": 4, "highway-v0": 2, "intersection-v0": 3, "u-turn-v0": 3}
 SUB_15HZ = 1.0 / 900.0  # 60 sub-steps a 15 Hz frame
 # Impacts that make sense at each environment's speeds (the ego's, under its own control): a
 # few m/s of lateral velocity at 24-30 m/s on the straight roads, 1-1.5 m/s at 8-16 m/s.
 CASES = {
     # env: (config, impact time s, vy0 m/s, wz0 rad/s, recovery s, substep s, metrics)
-    "highway-v0": ({"vehicles_count": 10}, 2.0, 6.0, 0.1, 4.0, SUB_15HZ, {}),
+    # At 10 s the ego has caught up with a vehicle in the next lane.
+    "highway-v0": ({"vehicles_count": 10}, 10.0, 6.0, 0.1, 4.0, SUB_15HZ, {}),
     # At 12 s the ego (25 m/s) has caught up with the traffic highway-env places ahead of it.
     "highway-fast-v0": ({}, 12.0, 8.0, 0.1, 4.0, 0.001, {}),
     "merge-v0": ({}, 2.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
     "two-way-v0": ({}, 1.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
     "exit-v0": ({}, 2.0, 6.0, 0.1, 4.0, 0.001, {}),
     "u-turn-v0": ({}, 2.0, 1.5, 0.0, 4.0, SUB_15HZ, {}),
-    "intersection-v0": ({}, 1.0, 1.5, 0.0, 4.0, SUB_15HZ, {}),
-    # On the 24 m ring the body corners 2.7° inside the lane (the CG's sideslip ~ lr / R):
-    # the default 2° heading threshold cannot hold there, impact or not (tested below).
-    "roundabout-v0": ({}, 4.0, 1.0, 0.0, 4.0, SUB_15HZ, {"heading_error_deg": 4.0}),
+    # At 5 s the ego is at the junction, crossing traffic close.
+    "intersection-v0": ({}, 5.0, 1.5, 0.0, 4.0, SUB_15HZ, {}),
+    "roundabout-v0": ({}, 4.0, 2.0, 0.0, 4.0, SUB_15HZ, {}),
     "racetrack-v0": ({}, 1.0, 1.0, 0.0, 3.0, SUB_15HZ, {}),
 }
-STRAIGHT = ["highway-fast-v0", "merge-v0", "two-way-v0", "exit-v0"]
-CURVED = ["roundabout-v0"]
-# The traffic meets the ego within the recovery in these (racetrack's two other cars are far).
-WITH_TRAFFIC = ["highway-fast-v0", "merge-v0", "two-way-v0", "roundabout-v0"]
+STRAIGHT = ["highway-v0", "highway-fast-v0", "merge-v0", "two-way-v0", "exit-v0", "u-turn-v0"]
+# The roundabout's ring (circular lanes); the junction's turn. racetrack-v0 (arcs of 15-25 m
+# that highway-env's track joins with gaps of 0.3-1.2 m) runs but does not meet the thresholds.
+CURVED = ["roundabout-v0", "intersection-v0"]
+# The traffic meets the ego within the recovery in these (racetrack's two other cars are far,
+# exit-v0's ahead of it).
+WITH_TRAFFIC = ["highway-v0", "highway-fast-v0", "merge-v0", "two-way-v0", "u-turn-v0",
+                "intersection-v0", "roundabout-v0"]
 
 
 def wrap(env_id, enabled=True, **keywords):
@@ -219,3 +223,15 @@ def test_a_frame_that_is_not_a_whole_number_of_substeps_is_refused():
     with pytest.raises(InputError, match="simulation_frequency = 15") as e:
         CollisionInjection(base, collision={"time": 1.0})
     assert "1/1200 s" in str(e.value)
+
+
+def test_on_the_ring_the_heading_error_is_taken_from_the_cornering_attitude(runs):
+    """On the 24 m ring at 8 m/s the body corners about 2.6° inside the lane's direction (the
+    CG's steady sideslip): the trajectory shows it, the recovery's measure takes it off."""
+    env = runs("roundabout-v0")["env"]
+    trajectory = env.takeover.trajectory()
+    late = trajectory["t"] >= 1.0
+    assert np.median(trajectory["heading_error"][late]) < -math.radians(2.0)
+    recovery = runs("roundabout-v0")["info"]["recovery"]
+    assert abs(recovery["final_heading_error_rad"]) < math.radians(0.5)
+    assert recovery["recovered"] is True
