@@ -457,13 +457,6 @@ class Scenario(_Section):
         if not _whole(self.duration, self.log_interval):
             raise ValueError(f"duration|{self.duration}|a whole number of log intervals "
                              f"({self.log_interval} s)")
-        steps = self.duration / self.substep
-        if steps > MAX_SUBSTEPS:
-            raise ValueError(f"substep|{self.substep}|a run of at most {MAX_SUBSTEPS:.0e} "
-                             f"sub-steps: duration {self.duration} s at substep {self.substep} "
-                             f"s is {steps:.3g}, about {steps / SUBSTEPS_A_SECOND / 60:.3g} min "
-                             f"of RK4 at {SUBSTEPS_A_SECOND:.0e} sub-steps a second (a "
-                             f"substep of at least {self.duration / MAX_SUBSTEPS:.2g} s)")
         log_bytes = (self.duration / self.log_interval + 1.0) * _LOG_BYTES_A_ROW
         if log_bytes > _MEMORY_SHARE * _physical_memory():
             raise ValueError(f"duration|{self.duration}|a run whose log fits in memory: "
@@ -471,6 +464,13 @@ class Scenario(_Section):
                              f"{self.log_interval} s take {log_bytes / 2**30:.3g} GiB, this "
                              f"machine has {_physical_memory() / 2**30:.3g} GiB (a shorter "
                              "duration or a longer log_interval)")
+        steps = self.duration / self.substep
+        if steps > MAX_SUBSTEPS:
+            raise ValueError(f"substep|{self.substep}|a run of at most {MAX_SUBSTEPS:.0e} "
+                             f"sub-steps: duration {self.duration} s at substep {self.substep} "
+                             f"s is {steps:.3g}, about {steps / SUBSTEPS_A_SECOND / 60:.3g} min "
+                             f"of RK4 at {SUBSTEPS_A_SECOND:.0e} sub-steps a second (a "
+                             f"substep of at least {self.duration / MAX_SUBSTEPS:.2g} s)")
         if not _whole(1.0 / self.control.rate_hz, self.substep):
             raise ValueError(f"control.rate_hz|{self.control.rate_hz}|an update period "
                              f"(1 / rate_hz) of a whole number of substeps ({self.substep} s)")
