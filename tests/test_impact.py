@@ -1,12 +1,17 @@
 """The impulse-momentum impact (DESIGN §3.7): conservation, dissipation, the contact's rules,
 and a case worked out by hand."""
 
+import json
 import math
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from postcrash.impact import FACES, Body, NoApproach, contact, solve, striker_body
+from postcrash.vehicle import PRESETS
+
+from .conftest import SCENARIOS, run_cli
 
 
 def _perp(r):
@@ -154,3 +159,51 @@ def test_a_striker_that_does_not_approach_is_refused():
     away = striker_body(where, 1500.0, 2500.0, 4.5, 15.0, 90.0, 0.0)  # moving to A's left
     with pytest.raises(NoApproach, match="does not approach the ego at the contact point"):
         solve(a, away, where, 0.1, 0.5)
+
+
+# --- the scenario's [collision.striker] ---------------------------------------------------------
+
+SIDE = SCENARIOS / "side_impact.toml"
+
+
+def test_a_model_run_starts_from_the_impact_and_records_it(tmp_path):
+    r = run_cli("run", SIDE, "-o", tmp_path / "out", "--set", "duration=2.0")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    paper = PRESETS["paper"]
+    where = contact("left", 0.0, 4.5, 1.8)
+    expected = solve(Body(paper.m, paper.iz, 0.0, 0.0, 30.0, 0.0, 0.0),
+                     striker_body(where, 1500.0, 1500.0 * (4.5**2 + 1.8**2) / 12, 4.5, 15.0,
+                                  -90.0, 0.0), where, 0.1, 0.5)
+    assert m["impact"] == pytest.approx(expected.record())
+    tr = pq.read_table(tmp_path / "out" / "trajectory.parquet").to_pydict()
+    assert (tr["vx"][0], tr["vy"][0], tr["wz"][0]) == (expected.ego.vx, expected.ego.vy,
+                                                       expected.ego.wz)
+
+
+@pytest.mark.parametrize(("sets", "needle"), [
+    (["collision.vy0=5.0"], "collision.vy0 = 5.0 beside collision.striker: expected either vy0 "
+                            "and wz0 (the state after the impact) or a [collision.striker]"),
+    (["collision.striker.heading_deg=90.0"], "expected a striker that approaches the ego: the "
+                                             "striker does not approach"),
+    (["collision.striker.offset_m=2.5"], "collision.striker.offset_m = 2.5: expected a point "
+                                         "on the ego's left face, within ±2.25 m"),
+    (["collision.striker.vehicle=car"], "collision.striker.vehicle = 'car': expected no striker "
+                                        "vehicle in the model backend"),
+    (["collision.striker.restitution=1.5"], "collision.striker.restitution = 1.5: expected"),
+    (["collision.striker.face=top"], "collision.striker.face = 'top': expected one of"),
+])
+def test_a_bad_striker_exits_2_naming_its_keys(tmp_path, sets, needle):
+    args = [a for s in sets for a in ("--set", s)]
+    r = run_cli("run", SIDE, "-o", tmp_path / "out", *args)
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_striker_without_a_speed_is_refused(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[collision.striker]\nmass = 1500.0\n')
+    r = run_cli("check", scenario)
+    assert r.returncode == 2
+    assert "collision.striker.speed = missing: expected the striker's speed" in r.stderr

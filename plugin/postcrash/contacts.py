@@ -50,6 +50,11 @@ class ContactLog:
                 self.contacts.append((vid, t, ex, ey))
             self._last_touch[vid] = t
 
+    def touching(self, vid: str, t: float) -> None:
+        """``vid`` is in contact at t already (the impact's striker): not a secondary
+        collision while the contact lasts."""
+        self._last_touch[vid] = t
+
     def record(self) -> dict[str, object]:
         return {
             "secondary_collisions": len(self.contacts),

@@ -76,6 +76,7 @@ class Impact:
 
     ego: Body  # after
     striker: Body  # after
+    striker_before: Body
     impulse: np.ndarray  # J on A, N·s
     sliding: bool  # the bodies slid on each other (|J·t| = μc·|J·n|)
     # Newton's restitution with friction would have made energy (an eccentric impact: Kane's
@@ -106,6 +107,8 @@ class Impact:
             "approach_mps": self.approach_mps, "contact": self.contact_kind,
             "striker_vx_mps": self.striker.vx, "striker_vy_mps": self.striker.vy,
             "striker_wz_rad_s": self.striker.wz,
+            "striker_mass_kg": self.striker.mass,
+            "striker_speed_mps": float(np.hypot(self.striker_before.vx, self.striker_before.vy)),
         }
 
 
@@ -185,7 +188,7 @@ def solve(a: Body, b: Body, where: Contact, restitution: float,
                    b.wz - _cross(r_b, j) / b.iz)
     loss = a.energy() + b.energy() - a_after.energy() - b_after.energy()
     return Impact(
-        ego=a_after, striker=b_after, impulse=j, sliding=sliding and not bounded,
+        ego=a_after, striker=b_after, striker_before=b, impulse=j, sliding=sliding and not bounded,
         energy_bounded=bounded, approach_mps=-un,
         delta_v_mps=float(np.hypot(*j)) / a.mass,
         pdof_deg=(-math.degrees(math.atan2(-j[1], -j[0]))) % 360.0,

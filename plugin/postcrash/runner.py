@@ -131,6 +131,8 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT, "events": []}, None)
     events = [r.metrics() for r in recoveries]
     trajectories = {r.vehicle: r.trajectory() for r in recoveries}
+    trajectories.update({r.striker.vid: r.striker_trajectory() for r in recoveries
+                         if r.striker is not None})
     metrics = dict(events[0])
     if len(events) > 1:
         metrics["events"] = events

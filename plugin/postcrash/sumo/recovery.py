@@ -22,13 +22,17 @@ import traci.constants as tc
 from traci import StepListener
 from traci.exceptions import TraCIException
 
+from postcrash import impact
 from postcrash.contacts import ContactLog
+from postcrash.control import ControlSpec
 from postcrash.errors import InputError
+from postcrash.impact import Impact
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, from_keywords
 from postcrash.sumo.frames import from_sumo, to_sumo
 from postcrash.sumo.route_path import route_path
 from postcrash.takeover import EgoState, Takeover
+from postcrash.vehicle import VehicleParams
 
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
@@ -64,18 +68,28 @@ class EgoRun:
     """One struck vehicle: the shared Takeover object plus SUMO's view of the vehicle."""
 
     def __init__(self, sim, scenario: Scenario, event: CollisionSection, label: float,
-                 step_length: float) -> None:
-        self.sim, self.vid, self.event = sim, event.vehicle, event
+                 step_length: float, *, vid: str | None = None,
+                 start: EgoState | None = None, vehicle: VehicleParams | None = None,
+                 control: ControlSpec | None = None, touching: tuple[str, ...] = ()) -> None:
+        """The struck vehicle ``event.vehicle`` from its state in SUMO (``vid`` another one;
+        ``start`` the state postcrash starts it from, a striker's after its impact;
+        ``vehicle`` and ``control`` its model's and controller, the scenario's by default;
+        ``touching`` the vehicles it is in contact with at the start: not a secondary
+        collision while they stay so)."""
+        self.sim, self.vid, self.event = sim, vid or event.vehicle, event
         self.impact_time = label
         v = sim.vehicle
         self.length, self.width = v.getLength(self.vid), v.getWidth(self.vid)
         s = scenario.sumo
-        self.cg_to_front = s.cg_to_front if s.cg_to_front is not None else 0.5 * self.length
+        self.cg_to_front = _cg_to_front(scenario, self.length)
         x, y, psi = from_sumo(*v.getPosition(self.vid), v.getAngle(self.vid), self.cg_to_front)
         self.lane_at_impact = v.getLaneID(self.vid)
         speed = v.getSpeed(self.vid)
-        # The ego's lane along its route for the whole recovery, and the road's edges beside it.
-        self.route = route_path(sim, self.vid, scenario.duration * speed + PATH_MARGIN_M)
+        start = start or EgoState(vx=speed, vy=event.vy0, wz=event.wz0, x=x, y=y, psi=psi)
+        # The vehicle's lane along its route for the whole recovery, and the road's edges
+        # beside it.
+        reach = scenario.duration * max(speed, abs(start.vx)) + PATH_MARGIN_M
+        self.route = route_path(sim, self.vid, reach)
         self.reference = self.route.path
         # The lanes of the edges the path runs along (what the run's plot draws).
         edges = dict.fromkeys(sim.lane.getEdgeID(lane) for lane in self.route.lanes
@@ -83,9 +97,8 @@ class EgoRun:
         self.road = [(sim.lane.getShape(lane), sim.lane.getWidth(lane)) for edge in edges
                      for lane in (f"{edge}_{i}" for i in range(sim.edge.getLaneNumber(edge)))]
         self.takeover = Takeover(
-            vehicle=scenario.vehicle.params(), model=scenario.model.name,
-            control=scenario.control.spec(),
-            start=EgoState(vx=speed, vy=event.vy0, wz=event.wz0, x=x, y=y, psi=psi),
+            vehicle=vehicle or scenario.vehicle.params(), model=scenario.model.name,
+            control=control or scenario.control.spec(), start=start,
             substep=scenario.substep, log_interval=scenario.log_interval,
             duration=scenario.duration, reference=self.reference,
             thresholds=scenario.metrics.thresholds(), min_speed=scenario.model.min_speed,
@@ -108,6 +121,8 @@ class EgoRun:
         self.status: str | None = None
         self.final_lane: str | None = None
         self.neighbourhood = Neighbourhood()
+        for other in touching:
+            self.neighbourhood.contacts.touching(other, label)
         self._lanes: dict[str, tuple[ReferencePath | None, bool]] = {}
 
     def ego_pose(self) -> tuple[float, float, float]:
@@ -237,6 +252,8 @@ class Recovery(StepListener):
         self._arrived: dict[str, float] = {}
         self._label: float | None = None
         self.run: EgoRun | None = None
+        self.striker: EgoRun | None = None  # a striker vehicle postcrash drives too
+        self.impact: Impact | None = None  # the impact from a striker (DESIGN §3.7)
         self.min_ttc_s: float | None = None  # from SUMO's SSM output, when the run has one
         self.end_time: float | None = None  # when the recovery finished
         self._listening = True
@@ -249,10 +266,12 @@ class Recovery(StepListener):
     def finished(self) -> bool:
         """The recovery is over: handed back to SUMO, or the vehicle left the road or the
         network (without a handback: the recovery's duration is over, postcrash drives on)."""
-        run = self.run
-        if run is None:
-            return False
-        return not run.driving or (not run.handback and run.takeover.finished)
+        return self.run is not None and all(
+            not run.driving or (not run.handback and run.takeover.finished)
+            for run in self._runs())
+
+    def _runs(self) -> list[EgoRun]:
+        return [r for r in (self.run, self.striker) if r is not None]
 
     def step(self, t: float = 0.0) -> bool:
         """After each ``simulationStep()``: whether to stay among the simulation's listeners."""
@@ -272,22 +291,80 @@ class Recovery(StepListener):
                 return True
             if self.vehicle not in self.sim.vehicle.getIDList():
                 raise InputError(self.absent())
-            self.run = EgoRun(self.sim, self.scenario, self.event, label, self._dt)
+            if self.event.striker is None:
+                self.run = EgoRun(self.sim, self.scenario, self.event, label, self._dt)
+            else:
+                self._strike(label)
         else:
-            self.run.observe(label, _sumo_contacts(self.sim, self.vehicle))
-        self.run.drive()
-        if self.finished and not self.run.driving:
-            self.run.finish()
+            for run in self._runs():
+                run.observe(label, _sumo_contacts(self.sim, run.vid))
+        for run in self._runs():
+            run.drive()
+        if self.finished and not any(run.driving for run in self._runs()):
+            for run in self._runs():
+                run.finish()
             self.end_time = label
             self._listening = False  # the simulation drops the listener on this answer
             return False
         return True
 
+    def _strike(self, label: float) -> None:
+        """The impact from the striker (DESIGN §3.7): from the ego's motion in SUMO and the
+        striker's (a vehicle of the simulation's, or a virtual one), both vehicles' motion
+        after it; a striker vehicle placed in contact, and driven by postcrash too."""
+        striker, v, vid = self.event.striker, self.sim.vehicle, self.vehicle
+        where = f"{self.source}: collision.striker"
+        host: dict[str, float] = {}
+        if striker.vehicle is not None:
+            if striker.vehicle not in v.getIDList():
+                raise InputError(f"{where}.vehicle = {striker.vehicle!r}: expected a vehicle "
+                                 f"driving at {self.time:g} s; it is not in the simulation")
+            host = {"mass": v.getMass(striker.vehicle), "length": v.getLength(striker.vehicle),
+                    "width": v.getWidth(striker.vehicle), "speed": v.getSpeed(striker.vehicle)}
+        params = self.scenario.vehicle.params()
+        length, width = v.getLength(vid), v.getWidth(vid)
+        # SUMO's vehicles have no yaw rate to speak of; their lateral speed is the sublane's.
+        ego = impact.Body(params.m, params.iz, 0.0, 0.0, v.getSpeed(vid), v.getLateralSpeed(vid),
+                          0.0)
+        contact = impact.contact(striker.face, striker.offset_m, length, width)
+        half = 0.5 * (length if striker.face in ("left", "right") else width)
+        if abs(striker.offset_m) > half:
+            raise InputError(f"{where}.offset_m = {striker.offset_m}: expected a point on the "
+                             f"ego's {striker.face} face, within ±{half:g} m of its centre")
+        before = striker.body(contact, **host)
+        try:
+            self.impact = impact.solve(ego, before, contact, striker.restitution,
+                                       striker.contact_friction)
+        except impact.NoApproach as e:
+            raise InputError(f"{where}: {e} (at {self.time:g} s)") from None
+        after = self.impact.ego
+        x, y, psi = from_sumo(*v.getPosition(vid), v.getAngle(vid), _cg_to_front(
+            self.scenario, length))
+        touching = (striker.vehicle,) if striker.vehicle is not None else ()
+        self.run = EgoRun(self.sim, self.scenario, self.event, label, self._dt,
+                          start=EgoState(after.vx, after.vy, after.wz, x, y, psi),
+                          touching=touching)
+        if striker.vehicle is None:
+            return
+        # The striker in contact: its CG at P - L/2·(cos h, sin h) in the ego's frame.
+        b = self.impact.striker
+        c, s = math.cos(psi), math.sin(psi)
+        h = math.radians(striker.heading_deg)
+        ch, sh = math.cos(h), math.sin(h)
+        mass = striker.mass or host["mass"]
+        self.striker = EgoRun(
+            self.sim, self.scenario, self.event, label, self._dt, vid=striker.vehicle,
+            start=EgoState(b.vx * ch + b.vy * sh, -b.vx * sh + b.vy * ch, b.wz,
+                           x + b.x * c - b.y * s, y + b.x * s + b.y * c, psi + h),
+            vehicle=params.with_overrides(m=mass, iz=before.iz),
+            control=striker.control.spec(), touching=(vid,))
+
     def close(self) -> None:
         """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
         out of the simulation's listeners."""
         if self.run is not None and self.end_time is None:
-            self.run.finish()
+            for run in self._runs():
+                run.finish()
             self.end_time = self._label
         if self._listening:
             self._listening = False
@@ -298,7 +375,12 @@ class Recovery(StepListener):
         if self.run is None:
             raise RuntimeError(f"{self.source}: the recovery of {self.vehicle!r} has not "
                                f"started: its impact is at {self.time:g} s")
-        return self.run.metrics(self.min_ttc_s)
+        record = self.run.metrics(self.min_ttc_s)
+        if self.impact is not None:
+            record["impact"] = self.impact.record()
+        if self.striker is not None:
+            record["striker"] = self.striker.metrics()
+        return record
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The recovery's log, the columns of ``trajectory.parquet``."""
@@ -308,6 +390,15 @@ class Recovery(StepListener):
         from postcrash.runner import TRAJECTORY_COLUMNS
 
         tr = self.run.takeover.trajectory()
+        return {name: tr[name] for name in TRAJECTORY_COLUMNS}
+
+    def striker_trajectory(self) -> dict[str, np.ndarray] | None:
+        """A striker vehicle's log, the columns of ``trajectory.parquet``."""
+        if self.striker is None:
+            return None
+        from postcrash.runner import TRAJECTORY_COLUMNS
+
+        tr = self.striker.takeover.trajectory()
         return {name: tr[name] for name in TRAJECTORY_COLUMNS}
 
     def absent(self) -> str:
@@ -384,6 +475,11 @@ def _recovery(sim, ego: str, time: float, keywords: dict[str, Any]) -> Recovery:
             "collision": {**collision, "vehicle": ego, "time": float(time)}}
     scenario = from_keywords(data, ATTACH, attached=True, step_length=dt)
     return Recovery(sim, scenario, scenario.collision, ATTACH)
+
+
+def _cg_to_front(scenario: Scenario, length: float) -> float:
+    s = scenario.sumo
+    return s.cg_to_front if s is not None and s.cg_to_front is not None else 0.5 * length
 
 
 def _label(sim, dt: float) -> float:
