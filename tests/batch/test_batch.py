@@ -14,7 +14,7 @@ from postcrash.batch.experiment import load_experiment
 from postcrash.paper import paper_scenario
 from postcrash.runner import run_scenario
 
-from ..conftest import run_cli
+from ..conftest import REPO, run_cli
 from .conftest import (
     SCENARIOS,
     children,
@@ -215,3 +215,40 @@ def test_a_killed_dask_worker_loses_no_run(tmp_path):
             if process is not None:
                 process.terminate()
                 process.wait(timeout=30)
+
+
+def test_side_impacts_vary_the_striker_per_run_and_report_against_delta_v(tmp_path):
+    """Keys of a sub-section (collision.striker.*) vary run by run: each row's delta-V is its
+    own impact's; the summary and a figure give recovery against delta-V per controller."""
+    from postcrash.runner import model_impact_of
+    from postcrash.scenario import validate
+
+    experiment = tmp_path / "side.toml"
+    source = REPO / "scenarios" / "experiments" / "side_impacts.toml"
+    text = source.read_text().replace("runs = 2000", "runs = 40").replace(
+        'base = "../side_impact.toml"', f'base = "{REPO / "scenarios" / "side_impact.toml"}"')
+    experiment.write_text(text.replace('"control.kind" = {grid = ["none", "brake", '
+                                       '"heuristic", "feedback"]}',
+                                       '"control.kind" = {grid = ["none", "feedback"]}'))
+    r = run_cli("batch", experiment, "-o", tmp_path / "out", "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    assert len(rows) == 80 and not [row for row in rows if row["error"]]
+    base = load_experiment(experiment).base_data
+    for row in rows[::7]:
+        data = json.loads(json.dumps(base))
+        for key in ("collision.vx0", "collision.striker.speed", "collision.striker.heading_deg",
+                    "collision.striker.mass", "collision.striker.offset_m"):
+            *sections, name = key.split(".")
+            table = data
+            for section in sections:
+                table = table.setdefault(section, {})
+            table[name] = row[key]
+        expected = model_impact_of(validate(data, "side", base=REPO / "scenarios"))
+        assert row["delta_v_mps"] == pytest.approx(expected.delta_v_mps, rel=1e-12)
+        assert row["pdof_deg"] == pytest.approx(expected.pdof_deg, rel=1e-12)
+    assert len({round(row["delta_v_mps"], 9) for row in rows}) == 40  # one impact a run
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for group in summary["groups"]:
+        assert sum(b["runs"] for b in group["by_delta_v"]) == 40
+    assert (tmp_path / "out" / "recovery_by_delta_v.png").exists()

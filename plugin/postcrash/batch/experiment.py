@@ -150,8 +150,9 @@ class Experiment:
     def scenario_data(self, values: dict[str, Value]) -> dict:
         """The base scenario's data with the values set (each varied key was checked against
         the base when the experiment was loaded)."""
-        data = {k: dict(v) if isinstance(v, dict) else copy.deepcopy(v)
-                for k, v in self.base_data.items()}
+        # Deep: a varied key in a sub-section (collision.striker.speed) must not reach the
+        # other runs' data through a shared table.
+        data = copy.deepcopy(self.base_data)
         for key, value in values.items():
             *sections, name = key.split(".")
             table = data
