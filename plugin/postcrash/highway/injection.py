@@ -5,7 +5,11 @@ impact the environment and its ego run exactly as without it. At the first frame
 ``collision.time`` (frame-accurate, inside a policy step: highway-env runs
 simulation_frequency / policy_frequency frames a step) the shared Takeover object drives the
 ego, with RK4 sub-steps inside every frame, along the ego's lane continued along its route;
-the environment's traffic reacts to where it is. The episode ends ``duration`` seconds after
+the environment's traffic reacts to where it is. With ``collision.striker`` (DESIGN §3.7) the
+impact is solved from the ego's motion just before it: a virtual striker moves only the ego; a
+vehicle of the road (``striker.vehicle``: "left", "right", "behind", the nearest one there) is
+placed in contact with the ego and driven by a Takeover of its own from then on (under
+``striker.control``). The episode ends ``duration`` seconds after
 the impact (truncated) or when the ego leaves the road (terminated, status "left_road"),
 whatever the environment's own ``duration`` or its ego's crashes say; a secondary collision is
 recorded and the ego drives on. ``info["recovery"]`` at the end holds the recovery metrics;
@@ -50,14 +54,23 @@ from highway_env.envs.common.action import (
 from highway_env.road.lane import StraightLane
 from highway_env.road.road import Road
 
-from postcrash.contacts import ContactLog
+from postcrash import impact
+from postcrash.contacts import CONTACT_MERGE_S, ContactLog
 from postcrash.control import ControlSpec, RecoveryLaw
 from postcrash.errors import InputError
+from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
 from postcrash.highway.road import FastRoad
 from postcrash.path import PS, ReferencePath, wrap_angle
-from postcrash.scenario import HIGHWAY_ENV_KEYS, Scenario, from_keywords, validate
+from postcrash.scenario import (
+    HIGHWAY_ENV_KEYS,
+    Scenario,
+    StrikerSection,
+    from_keywords,
+    validate,
+)
 from postcrash.takeover import EgoState, Takeover
+from postcrash.vehicle import VehicleParams
 
 SOURCE = "postcrash.highway.CollisionInjection"
 STATUS_LEFT_ROAD = "left_road"
@@ -71,6 +84,8 @@ _LANE_CHANGE_M = 10.0  # the length of a lane change on the route, beyond the ga
 # in highway-env) beyond the edge, the whole vehicle is off the road's surface.
 _OFF_ROAD_M = 2.0
 _CLOSURE_GAP_M = 20.0  # a path round a closed track ends this far short of its start
+# collision.striker.vehicle: where the striker is at the impact, relative to the ego.
+STRIKER_POSITIONS = ("left", "right", "behind")
 # [highway] keys that make the environment, not the wrapper.
 _ENV_MAKING_KEYS = ("env", "seed", "config", *HIGHWAY_ENV_KEYS)
 
@@ -129,12 +144,13 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self = cls.__new__(cls)
         gymnasium.utils.RecordConstructorArgs.__init__(self, **data)
         gymnasium.Wrapper.__init__(self, env)
-        self._setup(checked)
+        self._setup(checked, source)
         return self
 
-    def _setup(self, scenario: Scenario) -> None:
+    def _setup(self, scenario: Scenario, source: str = SOURCE) -> None:
         base = _highway_env(self.env)
         self.scenario = scenario
+        self._source = source
         hw = scenario.highway
         self.options = hw
         collision = scenario.collision
@@ -142,6 +158,11 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self.frame_s = 1.0 / frequency
         self.impact_frame = round(collision.time * frequency)
         self.end_frame = self.impact_frame + round(scenario.duration * frequency)
+        striker = collision.striker
+        if striker is not None and striker.vehicle not in (None, *STRIKER_POSITIONS):
+            raise InputError(f"{source}: collision.striker.vehicle = {striker.vehicle!r}: "
+                             "expected one of 'left', 'right', 'behind' (the nearest vehicle "
+                             "there at the impact), or none for a virtual striker")
         self._vehicle = scenario.vehicle.params()
         self._control = scenario.control.spec()
         if hw.action_mode == "agent":
@@ -169,6 +190,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self.reference: ReferencePath | None = None
         self.impact_time: float | None = None
         self.impact_lane = None
+        self.speed_before_impact: float | None = None
+        self.impact: impact.Impact | None = None
+        self.striker: _Striker | None = None
         self.contacts = ContactLog()
         self.max_neighbour_decel_mps2 = 0.0
         self.status: str | None = None
@@ -176,7 +200,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self._agent_action = np.zeros(2)
         ego, road = base.vehicle, base.road
         ego.__class__ = _recovering_vehicle(type(ego))
-        ego.postcrash = self
+        ego.postcrash_takeover = None
         road.__class__ = _recovering_road(type(road))
         road.postcrash = self
         if self._arrange_scene(base):
@@ -260,56 +284,161 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         if self.takeover is None:
             return
         ego = base.vehicle
+        striker = self.striker
         # highway-env marks a colliding vehicle crashed and freezes it: the model drives on,
         # and the collision is recorded below.
-        ego.crashed = False
-        ego.impact = None
-        ex, ey, epsi = from_highway(*ego.position, ego.heading)
-        others = []
-        radius = self.options.neighbour_radius
-        for i, v in enumerate(base.road.vehicles):
-            if v is ego or np.linalg.norm(v.position - ego.position) > radius:
-                continue
-            self.max_neighbour_decel_mps2 = max(self.max_neighbour_decel_mps2,
-                                                -float(v.action.get("acceleration", 0.0)))
-            others.append((f"vehicle_{i}", *from_highway(*v.position, v.heading),
-                           v.LENGTH, v.WIDTH))
-        before = len(self.contacts.contacts)
+        for driven in (ego, striker and striker.vehicle):
+            if driven is not None:
+                driven.crashed = False
+                driven.impact = None
         t = (base.steps + 1) * self.frame_s - self.impact_time
-        self.contacts.observe(t, (ex, ey, epsi, ego.LENGTH, ego.WIDTH), others)
+        ego_box = _pose(ego)
+        # The striker touches the ego by construction at the impact: not a secondary
+        # collision of either while that contact lasts.
+        in_impact_contact = striker is not None and striker.in_impact_contact(t, ego_box)
+        for v in base.road.vehicles:
+            if v is not ego and (striker is None or v is not striker.vehicle) and \
+                    np.linalg.norm(v.position - ego.position) <= self.options.neighbour_radius:
+                self.max_neighbour_decel_mps2 = max(
+                    self.max_neighbour_decel_mps2, -float(v.action.get("acceleration", 0.0)))
+        before = len(self.contacts.contacts)
+        exclude = {id(striker.vehicle)} if in_impact_contact else set()
+        self.contacts.observe(t, ego_box, self._others(base, ego, exclude))
         self._new_contacts += len(self.contacts.contacts) - before
         if self.status is None and not _on_road(base.road, ego):
             self.status = STATUS_LEFT_ROAD
+        if striker is not None:
+            exclude = {id(ego)} if in_impact_contact else set()
+            striker.contacts.observe(t, _pose(striker.vehicle),
+                                     self._others(base, striker.vehicle, exclude))
+            if striker.status is None and not _on_road(base.road, striker.vehicle):
+                striker.status = STATUS_LEFT_ROAD
 
-    def _drive(self, ego, dt: float) -> None:
-        st = self.takeover.advance(dt)
-        x, y, heading = to_highway(st.x, st.y, st.psi)
-        ego.position = np.array([x, y])
-        ego.heading = heading
-        ego.speed = st.vx  # along the heading: what followers' IDM sees
-        if hasattr(ego, "lateral_speed"):  # BicycleVehicle's state
-            ego.lateral_speed, ego.yaw_rate = -st.vy, -st.wz
-        ego.impact = None
-        ego.crashed = False
-        ego.on_state_update()
+    def _others(self, base: AbstractEnv, vehicle, exclude: set[int]) -> list[tuple]:
+        """The vehicles within neighbour_radius of ``vehicle`` but those in ``exclude`` (ids),
+        as ContactLog takes them."""
+        radius = self.options.neighbour_radius
+        return [(f"vehicle_{i}", *from_highway(*v.position, v.heading), v.LENGTH, v.WIDTH)
+                for i, v in enumerate(base.road.vehicles)
+                if v is not vehicle and id(v) not in exclude
+                and np.linalg.norm(v.position - vehicle.position) <= radius]
 
     def _impact(self, base: AbstractEnv) -> None:
         ego = base.vehicle
-        sc = self.scenario
-        c = sc.collision
+        c = self.scenario.collision
         x, y, psi = from_highway(*ego.position, ego.heading)
+        self.impact_time = base.steps * self.frame_s
         self.impact_lane = ego.lane_index
-        self.reference = self._route_path(base, ego)
-        self.takeover = Takeover(
-            vehicle=self._vehicle, model=sc.model.name, control=self._control,
-            start=EgoState(vx=float(ego.speed), vy=c.vy0, wz=c.wz0, x=x, y=y, psi=psi),
-            substep=sc.substep, log_interval=sc.log_interval, duration=sc.duration,
-            reference=self.reference, thresholds=self._thresholds,
-            min_speed=sc.model.min_speed, tyres=sc.model.tyres)
+        self.reference, self.path_lanes = self._route_path(base, ego)
+        self.speed_before_impact = float(ego.speed)
+        vx, vy, wz = float(ego.speed), c.vy0, c.wz0
+        if c.striker is not None:
+            self.impact = self._strike(base, c.striker)
+            vx, vy, wz = self.impact.ego.vx, self.impact.ego.vy, self.impact.ego.wz
+        self.takeover = self._takeover(self._vehicle, self._control,
+                                       EgoState(vx=vx, vy=vy, wz=wz, x=x, y=y, psi=psi),
+                                       self.reference)
+        ego.postcrash_takeover = self.takeover
         if self.options.action_mode == "agent":
             self._apply_agent_action()
         ego.color = TAKEOVER_COLOR
-        self.impact_time = base.steps * self.frame_s
+
+    def _takeover(self, vehicle: VehicleParams, control: ControlSpec, start: EgoState,
+                  reference: ReferencePath) -> Takeover:
+        sc = self.scenario
+        return Takeover(
+            vehicle=vehicle, model=sc.model.name, control=control, start=start,
+            substep=sc.substep, log_interval=sc.log_interval, duration=sc.duration,
+            reference=reference, thresholds=self._thresholds, min_speed=sc.model.min_speed,
+            tyres=sc.model.tyres)
+
+    # --- a striker (DESIGN §3.7) ------------------------------------------------------------------
+
+    def _strike(self, base: AbstractEnv, section: StrikerSection) -> impact.Impact:
+        """The impact on the ego from the striker, solved from the ego's motion just before it
+        (highway-env's vehicles do not slip: vy = wz = 0); a striker vehicle of the road is
+        placed in contact and taken over."""
+        ego = base.vehicle
+        ego_body = impact.Body(self._vehicle.m, self._vehicle.iz, 0.0, 0.0, float(ego.speed),
+                               0.0, 0.0)
+        vehicle = None
+        host: dict[str, float] = {}
+        if section.vehicle is not None:
+            vehicle = self._striker_vehicle(base, section.vehicle)
+            host = {"length": vehicle.LENGTH, "width": vehicle.WIDTH,
+                    "speed": float(vehicle.speed)}
+        try:
+            struck = section.strike(ego_body, ego.LENGTH, ego.WIDTH, **host)
+        except impact.NoApproach as e:
+            speed = section.speed if section.speed is not None else host["speed"]
+            raise InputError(
+                f"{self._source}: collision.striker: {speed:.3g} m/s at heading_deg "
+                f"{section.heading_deg:g} on the ego's {section.face} face, the ego at "
+                f"{ego.speed:.3g} m/s at {self.impact_time:g} s: expected a striker that "
+                f"approaches the ego ({e})") from None
+        if vehicle is not None:
+            self._take_striker(base, vehicle, section, struck)
+        return struck
+
+    def _striker_vehicle(self, base: AbstractEnv, where: str):
+        """The nearest vehicle of the road on the ego's left or right (in the adjacent lane on
+        that side) or behind it (in its lane)."""
+        ego, network = base.vehicle, base.road.network
+        lane = network.get_lane(ego.lane_index)
+        s_ego = lane.local_coordinates(ego.position)[0]
+        if where == "behind":
+            lanes = [tuple(ego.lane_index)]
+        else:
+            # highway-env's y axis points right: the side is told in the world frame.
+            x, y, psi = from_highway(*ego.position, ego.heading)
+            lanes = []
+            for index in network.side_lanes(ego.lane_index):
+                side = network.get_lane(index)
+                cx, cy, _ = from_highway(*side.position(
+                    side.local_coordinates(ego.position)[0], 0.0), 0.0)
+                left = -math.sin(psi) * (cx - x) + math.cos(psi) * (cy - y) > 0.0
+                if left == (where == "left"):
+                    lanes.append(tuple(index))
+        candidates = [v for v in base.road.vehicles if v is not ego
+                      and tuple(v.lane_index) in lanes
+                      and (where != "behind" or lane.local_coordinates(v.position)[0] < s_ego)]
+        if not candidates:
+            side = "behind the ego" if where == "behind" else f"on the ego's {where}"
+            raise InputError(f"{self._source}: collision.striker.vehicle = {where!r}: no "
+                             f"vehicle {side} at {self.impact_time:g} s")
+        return min(candidates, key=lambda v: float(np.linalg.norm(v.position - ego.position)))
+
+    def _take_striker(self, base: AbstractEnv, vehicle, section: StrikerSection,
+                      struck: impact.Impact) -> None:
+        """Place the striker in contact (its CG where the impact has it in the ego's frame,
+        heading ψ + h) and start its takeover from its velocity after the impact, in its own
+        body frame, along its own lane continued along its route."""
+        ego = base.vehicle
+        x, y, psi = from_highway(*ego.position, ego.heading)
+        b = struck.striker
+        h = math.radians(section.heading_deg)
+        c, s = math.cos(psi), math.sin(psi)
+        bx, by, bpsi = x + c * b.x - s * b.y, y + s * b.x + c * b.y, psi + h
+        lane = vehicle.lane_index
+        speed_before = section.speed if section.speed is not None else float(vehicle.speed)
+        hx, hy, heading = to_highway(bx, by, bpsi)
+        vehicle.position = np.array([hx, hy])
+        vehicle.heading = heading
+        vehicle.speed = speed_before
+        vehicle.on_state_update()
+        reference, _ = self._route_path(base, vehicle, lane)
+        ch, sh = math.cos(h), math.sin(h)
+        start = EgoState(vx=ch * b.vx + sh * b.vy, vy=-sh * b.vx + ch * b.vy, wz=b.wz,
+                         x=bx, y=by, psi=bpsi)
+        takeover = self._takeover(self._vehicle.with_overrides(m=b.mass, iz=b.iz),
+                                  section.control.spec(), start, reference)
+        index = next(i for i, v in enumerate(base.road.vehicles) if v is vehicle)
+        self.striker = _Striker(vehicle=vehicle, takeover=takeover, where=section.vehicle,
+                                vehicle_id=f"vehicle_{index}", lane_at_impact=tuple(lane),
+                                speed_before_mps=speed_before)
+        vehicle.__class__ = _recovering_vehicle(type(vehicle))
+        vehicle.postcrash_takeover = takeover
+        vehicle.color = TAKEOVER_COLOR
 
     def _apply_agent_action(self) -> None:
         a = self._agent_action
@@ -326,11 +455,13 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             self._lane_paths[key] = LanePath.smoothed(_centreline(lane, 0.0, lane.length))
         return self._lane_paths[key]
 
-    def _route_path(self, base: AbstractEnv, vehicle) -> ReferencePath:
-        """The vehicle's lane continued along its route (or, without one, the lanes highway-env
-        would take next: the closest), from a little behind it to beyond the recovery."""
+    def _route_path(self, base: AbstractEnv, vehicle,
+                    lane_index=None) -> tuple[ReferencePath, list[tuple]]:
+        """The vehicle's lane (or ``lane_index``) continued along its route (or, without one,
+        the lanes highway-env would take next: the closest), from a little behind it to beyond
+        the recovery; and the lanes it takes."""
         network = base.road.network
-        index = vehicle.lane_index
+        index = lane_index or vehicle.lane_index
         lane = network.get_lane(index)
         start = max(0.0, lane.local_coordinates(vehicle.position)[0] - _PATH_BEHIND_M)
         need = (_PATH_BEHIND_M + _PATH_MARGIN_M
@@ -360,9 +491,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                                              - first.position(0.0, 0.0)) < _JOIN_M:
             # Round a closed track: the path stops short of its own start.
             spans[-1][3] = max(last_start, last_end - _CLOSURE_GAP_M)
-        self.path_lanes = [span[0] for span in spans]
         pieces = [_centreline(lane, start, end) for _, lane, start, end in spans]
-        return LanePath.smoothed(_drop_repeats(np.concatenate(pieces)))
+        return (LanePath.smoothed(_drop_repeats(np.concatenate(pieces))),
+                [span[0] for span in spans])
 
     # --- what an agent sees and gets ------------------------------------------------------------
 
@@ -403,8 +534,75 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             "back_in_original_lane": tuple(ego.lane_index) in self.path_lanes,
             **self.contacts.record(),
             "max_neighbour_decel_mps2": self.max_neighbour_decel_mps2,
+            "speed_before_impact_mps": self.speed_before_impact,
+        })
+        if self.impact is not None:
+            record["impact"] = self.impact.record()
+        if self.striker is not None:
+            record["striker"] = self.striker.metrics()
+        return record
+
+
+class _Striker:
+    """A striker vehicle of the road, driven by its own takeover from the impact on."""
+
+    def __init__(self, *, vehicle, takeover: Takeover, where: str, vehicle_id: str,
+                 lane_at_impact: tuple, speed_before_mps: float) -> None:
+        self.vehicle = vehicle
+        self.takeover = takeover
+        self.where = where
+        self.vehicle_id = vehicle_id
+        self.lane_at_impact = lane_at_impact
+        self.speed_before_mps = speed_before_mps
+        self.contacts = ContactLog()
+        self.status: str | None = None
+        self._impact_contact = True
+        self._last_touch_s = 0.0
+
+    def in_impact_contact(self, t: float, ego_pose: tuple) -> bool:
+        """Whether the impact's own contact with the ego lasts at t: until the two have not
+        overlapped for CONTACT_MERGE_S (ContactLog's one collision); a contact after it is a
+        secondary collision."""
+        if self._impact_contact:
+            if overlap(corners(*ego_pose), corners(*_pose(self.vehicle))):
+                self._last_touch_s = t
+            elif t - self._last_touch_s > CONTACT_MERGE_S:
+                self._impact_contact = False
+        return self._impact_contact
+
+    def metrics(self) -> dict[str, object]:
+        record = self.takeover.metrics()
+        if self.status is not None:
+            record["status"] = self.status
+        v = self.vehicle
+        record.update({
+            "vehicle": self.where, "vehicle_id": self.vehicle_id,
+            "mass_kg": self.takeover.vehicle.m, "iz_kgm2": self.takeover.vehicle.iz,
+            "length_m": v.LENGTH, "width_m": v.WIDTH,
+            "speed_before_impact_mps": self.speed_before_mps,
+            "lane_at_impact": list(self.lane_at_impact), "lane_at_end": list(v.lane_index),
+            **self.contacts.record(),
         })
         return record
+
+
+def _pose(vehicle) -> tuple[float, float, float, float, float]:
+    """(x, y, ψ, length, width) of a vehicle in the world frame, as ContactLog takes it."""
+    return (*from_highway(*vehicle.position, vehicle.heading), vehicle.LENGTH, vehicle.WIDTH)
+
+
+def _drive(vehicle, takeover: Takeover, dt: float) -> None:
+    """One frame of a vehicle postcrash drives, written back to highway-env."""
+    st = takeover.advance(dt)
+    x, y, heading = to_highway(st.x, st.y, st.psi)
+    vehicle.position = np.array([x, y])
+    vehicle.heading = heading
+    vehicle.speed = st.vx  # along the heading: what followers' IDM sees
+    if hasattr(vehicle, "lateral_speed"):  # BicycleVehicle's state
+        vehicle.lateral_speed, vehicle.yaw_rate = -st.vy, -st.wz
+    vehicle.impact = None
+    vehicle.crashed = False
+    vehicle.on_state_update()
 
 
 def injection(env: gymnasium.Env) -> CollisionInjection:
@@ -448,23 +646,24 @@ _ROAD_CLASSES: dict[type, type] = {}
 
 
 def _recovering_vehicle(cls: type) -> type:
-    """The ego's class with the takeover: its own ``act``/``step`` until the impact."""
-    if getattr(cls, "_postcrash_ego", False):
+    """A vehicle's class with a takeover (the ego's, a striker's): its own ``act``/``step``
+    until ``postcrash_takeover`` is set."""
+    if getattr(cls, "_postcrash_driven", False):
         return cls
     if cls not in _VEHICLE_CLASSES:
         def act(self, action=None):
-            if self.postcrash.takeover is None:
+            if self.postcrash_takeover is None:
                 super(recovering, self).act(action)
 
         def step(self, dt):
-            if self.postcrash.takeover is None:
+            if self.postcrash_takeover is None:
                 super(recovering, self).step(dt)
             else:
-                self.postcrash._drive(self, dt)
+                _drive(self, self.postcrash_takeover, dt)
 
         recovering = type(f"Recovering{cls.__name__}", (cls,),
-                          {"act": act, "step": step, "_postcrash_ego": True,
-                           "__module__": __name__})
+                          {"act": act, "step": step, "postcrash_takeover": None,
+                           "_postcrash_driven": True, "__module__": __name__})
         _VEHICLE_CLASSES[cls] = recovering
     return _VEHICLE_CLASSES[cls]
 
