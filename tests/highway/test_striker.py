@@ -3,6 +3,7 @@ is the one ``impact.solve`` gives for the ego's motion; a striker vehicle of the
 contact, driven by its own takeover, brakes, conserves momentum with the ego, and the traffic
 reacts; missing and receding strikers are refused."""
 
+import json
 import math
 
 import gymnasium as gym
@@ -17,6 +18,8 @@ from postcrash.highway.frames import from_highway, to_highway
 from postcrash.highway.injection import env_idle_action
 from postcrash.scenario import StrikerSection
 from postcrash.vehicle import PRESETS
+
+from ..conftest import SCENARIOS, run_cli
 
 # A small fast highway, a frame a policy step: every frame is seen. With seed 2 the ego (lane 1,
 # 25 m/s) has a vehicle on its left (lane 0, 16 m/s) 10 m ahead at 2 s.
@@ -262,3 +265,15 @@ def test_a_striker_that_does_not_approach_is_refused(striker):
 def test_an_unknown_striker_position_is_refused():
     with pytest.raises(InputError, match=r"collision\.striker\.vehicle = 'front'"):
         wrap({"time": 1.0, "striker": {"vehicle": "front"}})
+
+
+def test_the_striker_scenario_runs_from_the_command_line(tmp_path):
+    r = run_cli("run", SCENARIOS / "highway_striker.toml", "-o", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["recovered"] is True and metrics["secondary_collisions"] == 0
+    assert metrics["impact"]["vy0"] < -0.5  # pushed to the right
+    assert metrics["speed_before_impact_mps"] == pytest.approx(30.0, abs=0.05)
+    striker = metrics["striker"]
+    assert striker["vehicle"] == "left" and striker["secondary_collisions"] == 0
+    assert striker["min_speed_mps"] < 0.2 * striker["speed_before_impact_mps"]  # it braked

@@ -136,8 +136,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                      source: str = "scenario") -> CollisionInjection:
         """The wrapper for a loaded scenario (``postcrash run``), checked again against the
         environment it wraps (its frequencies); errors name ``source``."""
-        data = scenario.model_dump()
-        data["highway"] = {k: v for k, v in (data["highway"] or {}).items()
+        # What the scenario sets (a default collision.vy0 beside a striker is not "both").
+        data = scenario.model_dump(exclude_unset=True)
+        data["highway"] = {k: v for k, v in (data.get("highway") or {}).items()
                            if v is not None and (k not in _ENV_MAKING_KEYS or k in (
                                "simulation_frequency", "policy_frequency"))}
         checked = validate(data, source, context=_frequencies(_highway_env(env)))
