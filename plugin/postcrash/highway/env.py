@@ -5,7 +5,8 @@ a 1 Hz policy, the ego in the middle lane held at 30 m/s (the speed the paper's 
 made for) with 120 m of free lane ahead, and the paper's Case 1 impact at 5 s with its control
 preset. Every keyword of ``gymnasium.make`` is CollisionInjection's (a scenario's keys), but
 ``config`` (highway-fast-v0's config, over postcrash's) and ``render_mode``; a section given
-is merged over these defaults key by key.
+is merged over these defaults key by key (a ``collision`` with a ``striker`` takes no default
+vy0, wz0).
 """
 
 from __future__ import annotations
@@ -44,5 +45,9 @@ def collision_recovery_env(config: dict | None = None, render_mode: str | None =
     merged = {**DEFAULTS, **scenario}
     for section in ("collision", "control", "highway"):
         if section in scenario and isinstance(scenario[section], dict):
-            merged[section] = {**DEFAULTS[section], **scenario[section]}
+            defaults = dict(DEFAULTS[section])
+            if section == "collision" and "striker" in scenario[section]:
+                # A striker makes the impact: not the default state after it.
+                defaults = {k: v for k, v in defaults.items() if k not in ("vy0", "wz0")}
+            merged[section] = {**defaults, **scenario[section]}
     return CollisionInjection(env, **merged)
