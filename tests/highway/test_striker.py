@@ -21,12 +21,16 @@ from postcrash.vehicle import PRESETS
 
 from ..conftest import SCENARIOS, run_cli
 
-# A small fast highway, a frame a policy step: every frame is seen. With seed 2 the ego (lane 1,
-# 25 m/s) has a vehicle on its left (lane 0, 16 m/s) 10 m ahead at 2 s.
+# A small fast highway, a frame a policy step: every frame is seen. The ego drives in lane 1 at
+# 25 m/s, faster than the traffic highway-env places ahead of it.
 CONFIG = {"vehicles_count": 8, "simulation_frequency": 10, "policy_frequency": 10,
           "lanes_count": 3, "initial_lane_id": 1, "duration": 40}
 SEED = 2
 IMPACT_S = 2.0
+# With seed 4 at 5 s the ego has passed some of the traffic: the nearest car on its left, and
+# followers behind it that must react.
+LEFT_SEED = 4
+LEFT_S = 5.0
 EGO = PRESETS["paper"]
 LEFT = {"vehicle": "left", "heading_deg": -20.0, "face": "left", "offset_m": 1.0}
 
@@ -51,7 +55,8 @@ def episode(env, seed=SEED, arrange=None):
     while True:
         before = {"ego": (*ego.position, ego.heading, ego.speed)}
         _, _, terminated, truncated, info = env.step(action)
-        frame = {"before": before, "positions": [v.position.copy() for v in others]}
+        frame = {"before": before, "positions": [v.position.copy() for v in others],
+                 "accelerations": [float(v.action.get("acceleration", 0.0)) for v in others]}
         for name, takeover, vehicle in driven(env):
             frame[name] = ((*vehicle.position, vehicle.heading, vehicle.speed),
                            takeover.state)
@@ -143,12 +148,12 @@ def test_a_virtual_striker_starts_the_ego_where_the_impact_solution_has_it():
 
 @pytest.fixture(scope="module")
 def left():
-    return episode(wrap({"time": IMPACT_S, "striker": LEFT}))
+    return episode(wrap({"time": LEFT_S, "striker": LEFT}), seed=LEFT_SEED)
 
 
 @pytest.fixture(scope="module")
 def baseline():
-    return episode(wrap({"time": IMPACT_S, "striker": LEFT, "enabled": False}))
+    return episode(wrap({"time": LEFT_S, "striker": LEFT, "enabled": False}), seed=LEFT_SEED)
 
 
 def test_the_striker_is_placed_with_its_front_bumper_at_the_contact_point(left):
@@ -208,9 +213,12 @@ def test_the_traffic_reacts_to_the_striker_impact(left, baseline):
     assert "recovery" not in baseline["info"]
     striker = left["env"].striker.vehicle
     keep = [i for i, v in enumerate(left["others"]) if v is not striker]
+    pairs = list(zip(left["frames"], baseline["frames"], strict=True))
     moved = max(np.linalg.norm(a["positions"][i] - b["positions"][i])
-                for a, b in zip(left["frames"], baseline["frames"], strict=True) for i in keep)
-    assert moved > 0.5
+                for a, b in pairs for i in keep)
+    braked = max(b["accelerations"][i] - a["accelerations"][i] for a, b in pairs for i in keep)
+    # Some vehicle drives elsewhere and brakes harder than without the impact, same seed.
+    assert moved > 2.0 and braked > 2.0, (moved, braked)
 
 
 def test_the_impact_conserves_linear_momentum(left):

@@ -14,7 +14,9 @@ the impact (truncated) or when the ego leaves the road (terminated, status "left
 whatever the environment's own ``duration`` or its ego's crashes say; a secondary collision is
 recorded and the ego drives on. ``info["recovery"]`` at the end holds the recovery metrics;
 ``info["env_terminated"]``, ``info["env_truncated"]`` say what the environment itself said (with
-``collision.enabled = False`` the episode is a baseline of the same length).
+``collision.enabled = False`` the episode is a baseline of the same length); with a striker,
+``info["recovery"]["impact"]`` is the impact's record and ``["striker"]`` a striker vehicle's
+own metrics.
 
 How: at reset the ego's class is swapped for a subclass of its own (MDPVehicle, Vehicle,
 BicycleVehicle, ...) whose ``act``/``step`` hand over to the Takeover once it exists, and the
@@ -288,10 +290,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         striker = self.striker
         # highway-env marks a colliding vehicle crashed and freezes it: the model drives on,
         # and the collision is recorded below.
-        for driven in (ego, striker and striker.vehicle):
-            if driven is not None:
-                driven.crashed = False
-                driven.impact = None
+        for driven in [ego] + ([striker.vehicle] if striker is not None else []):
+            driven.crashed = False
+            driven.impact = None
         t = (base.steps + 1) * self.frame_s - self.impact_time
         ego_box = _pose(ego)
         # The striker touches the ego by construction at the impact: not a secondary
