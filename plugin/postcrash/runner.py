@@ -150,12 +150,15 @@ def _run_highway(scenario: Scenario, source: str) -> RunResult:
     env = make_env(scenario, source=source)
     try:
         info = run_episode(env, highway_section(scenario).seed)
-        takeover = env.takeover
+        takeover, striker = env.takeover, env.striker
     finally:
         env.close()
     if takeover is None:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT}, None)
-    return RunResult(scenario, info["recovery"], _columns(takeover))
+    ego = _columns(takeover)
+    # A striker vehicle's trajectory beside the ego's (trajectory_striker.parquet).
+    trajectories = {"ego": ego, "striker": _columns(striker.takeover)} if striker else {}
+    return RunResult(scenario, info["recovery"], ego, trajectories)
 
 
 def write_run(result: RunResult, folder: Path) -> None:
