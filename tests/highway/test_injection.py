@@ -184,8 +184,7 @@ def test_before_the_impact_the_environment_runs_as_without_the_wrapper():
     assert wrapped.unwrapped.vehicle.color == (230, 120, 0)
 
 
-@pytest.mark.parametrize("env_id", ["highway-fast-v0", "roundabout-v0", "racetrack-v0",
-                                    "intersection-v0"])
+@pytest.mark.parametrize("env_id", list(CASES))
 def test_gymnasium_env_checker_passes_on_wrapped_environments(env_id):
     env = wrap(env_id)
     check_env(env, skip_render_check=True)
