@@ -234,3 +234,34 @@ def test_on_the_ring_the_heading_error_is_taken_from_the_cornering_attitude(runs
     recovery = runs("roundabout-v0")["info"]["recovery"]
     assert abs(recovery["final_heading_error_rad"]) < math.radians(0.5)
     assert recovery["recovered"] is True
+
+
+def _registered():
+    import highway_env  # noqa: F401  (registers its environments)
+
+    return sorted(k for k, spec in gym.registry.items() if "highway_env" in str(spec.entry_point))
+
+
+@pytest.mark.parametrize("env_id", _registered())
+def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(env_id):
+    """All of highway-env 1.12's environments: one ego, the recovery runs to its end with
+    finite metrics (parking's ego starts off the lanes: left_road); several egos: refused."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        base = gym.make(env_id)
+    frequency = base.unwrapped.config["simulation_frequency"]
+    keywords = dict(duration=2.0, substep=1.0 / (60 * frequency), log_interval=1.0 / frequency,
+                    collision={"time": 1.0, "vy0": 1.0}, control={"kind": "feedback"})
+    if len(base.unwrapped.controlled_vehicles) > 1 or "multi-agent" in env_id:
+        with pytest.raises(ValueError, match="several controlled vehicles"):
+            CollisionInjection(base, **keywords)
+        return
+    env = CollisionInjection(base, **keywords)
+    run = episode(env)
+    recovery = run["info"]["recovery"]
+    assert recovery["status"] in ("ok", "left_road"), recovery["status"]
+    assert recovery["status"] == "ok" or env_id.startswith("parking")
+    assert env.takeover.t == pytest.approx(2.0) or recovery["status"] == "left_road"
+    for key, value in recovery.items():
+        if isinstance(value, float):
+            assert math.isfinite(value), key
