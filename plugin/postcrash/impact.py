@@ -96,6 +96,18 @@ class Impact:
         return "sliding" if self.sliding else "energy_bounded" if self.energy_bounded \
             else "sticking"
 
+    def striker_in_world(self, x: float, y: float, psi: float,
+                         heading_deg: float) -> tuple[float, float, float, float, float, float]:
+        """The striker after the impact as a host places it, the ego's CG at (x, y) heading ψ
+        in the world: (vx, vy, wz) in its own body frame (it heads ψ + heading_deg) and the
+        (x, y, ψ) of its CG, in contact with the ego."""
+        b = self.striker
+        c, s = math.cos(psi), math.sin(psi)
+        h = math.radians(heading_deg)
+        ch, sh = math.cos(h), math.sin(h)
+        return (ch * b.vx + sh * b.vy, -sh * b.vx + ch * b.vy, b.wz,
+                x + c * b.x - s * b.y, y + s * b.x + c * b.y, psi + h)
+
     def record(self) -> dict[str, float | str]:
         """The impact as ``metrics.json`` has it: the ego's state after it (the recovery's
         start), the measures, and the striker after it, in the ego's body frame at the

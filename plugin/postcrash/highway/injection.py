@@ -418,9 +418,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         ego = base.vehicle
         x, y, psi = from_highway(*ego.position, ego.heading)
         b = struck.striker
-        h = math.radians(section.heading_deg)
-        c, s = math.cos(psi), math.sin(psi)
-        bx, by, bpsi = x + c * b.x - s * b.y, y + s * b.x + c * b.y, psi + h
+        start = EgoState(*struck.striker_in_world(x, y, psi, section.heading_deg))
+        bx, by, bpsi = start.x, start.y, start.psi
         lane = vehicle.lane_index
         speed_before = section.speed if section.speed is not None else float(vehicle.speed)
         hx, hy, heading = to_highway(bx, by, bpsi)
@@ -429,9 +428,6 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         vehicle.speed = speed_before
         vehicle.on_state_update()
         reference, _ = self._route_path(base, vehicle, lane)
-        ch, sh = math.cos(h), math.sin(h)
-        start = EgoState(vx=ch * b.vx + sh * b.vy, vy=-sh * b.vx + ch * b.vy, wz=b.wz,
-                         x=bx, y=by, psi=bpsi)
         takeover = self._takeover(self._vehicle.with_overrides(m=b.mass, iz=b.iz),
                                   section.control.spec(), start, reference)
         index = next(i for i, v in enumerate(base.road.vehicles) if v is vehicle)

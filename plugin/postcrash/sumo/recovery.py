@@ -347,16 +347,10 @@ class Recovery(StepListener):
         if striker.vehicle is None:
             return
         # The striker in contact: its CG at P - L/2·(cos h, sin h) in the ego's frame.
-        b = self.impact.striker
-        c, s = math.cos(psi), math.sin(psi)
-        h = math.radians(striker.heading_deg)
-        ch, sh = math.cos(h), math.sin(h)
-        mass = striker.mass or host["mass"]
         self.striker = EgoRun(
             self.sim, self.scenario, self.event, label, self._dt, vid=striker.vehicle,
-            start=EgoState(b.vx * ch + b.vy * sh, -b.vx * sh + b.vy * ch, b.wz,
-                           x + b.x * c - b.y * s, y + b.x * s + b.y * c, psi + h),
-            vehicle=params.with_overrides(m=mass, iz=before.iz),
+            start=EgoState(*self.impact.striker_in_world(x, y, psi, striker.heading_deg)),
+            vehicle=params.with_overrides(m=before.mass, iz=before.iz),
             control=striker.control.spec(), touching=(vid,))
 
     def close(self) -> None:
