@@ -63,7 +63,7 @@ from postcrash.errors import InputError
 from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
 from postcrash.highway.road import FastRoad
-from postcrash.path import PS, ReferencePath, wrap_angle
+from postcrash.path import ReferencePath
 from postcrash.scenario import (
     HIGHWAY_ENV_KEYS,
     Scenario,
@@ -90,22 +90,6 @@ _CLOSURE_GAP_M = 20.0  # a path round a closed track ends this far short of its 
 STRIKER_POSITIONS = ("left", "right", "behind")
 # [highway] keys that make the environment, not the wrapper.
 _ENV_MAKING_KEYS = ("env", "seed", "config", *HIGHWAY_ENV_KEYS)
-
-
-class LanePath(ReferencePath):
-    """A lane's smoothed centreline whose direction between its points (a metre apart) is
-    interpolated, as its curvature is: on a roundabout's 20 m ring the direction of the
-    segment through the nearest point alone is off by up to ±1.2°, a saw-tooth in e_ψ beside
-    the 2° recovery threshold."""
-
-    def errors(self, x: np.ndarray, y: np.ndarray,
-               psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lateral, heading_error = super().errors(x, y, psi)
-        if not self.curvature.any():
-            return lateral, heading_error
-        station = np.vectorize(self.station)(x, y)
-        heading = np.interp(station, self.table()[:, PS], self.heading_at_points)
-        return lateral, wrap_angle(np.asarray(psi) - heading)
 
 
 class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
@@ -177,7 +161,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             "env": self.env.observation_space,
             "recovery": spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float32),
         })
-        self._lane_paths: dict[tuple, LanePath] = {}
+        self._lane_paths: dict[tuple, ReferencePath] = {}
         self.takeover: Takeover | None = None
 
     # --- the episode ------------------------------------------------------------------------
@@ -450,7 +434,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         key = tuple(lane_index)
         if key not in self._lane_paths:
             lane = base.road.network.get_lane(lane_index)
-            self._lane_paths[key] = LanePath.smoothed(_centreline(lane, 0.0, lane.length))
+            self._lane_paths[key] = ReferencePath.smoothed(_centreline(lane, 0.0, lane.length))
         return self._lane_paths[key]
 
     def _route_path(self, base: AbstractEnv, vehicle,
@@ -490,7 +474,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             # Round a closed track: the path stops short of its own start.
             spans[-1][3] = max(last_start, last_end - _CLOSURE_GAP_M)
         pieces = [_centreline(lane, start, end) for _, lane, start, end in spans]
-        return (LanePath.smoothed(_drop_repeats(np.concatenate(pieces))),
+        return (ReferencePath.smoothed(_drop_repeats(np.concatenate(pieces))),
                 [span[0] for span in spans])
 
     # --- what an agent sees and gets ------------------------------------------------------------

@@ -58,11 +58,9 @@ def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict
     """The scenario's environment, wrapped; ``source`` names the scenario in errors."""
     hw = highway_section(scenario)
     scene = fast_highway.HIGHWAY_SCENE if hw.env == fast_highway.BASE_ENV else {}
-    for key, value in scene.items():
-        if getattr(hw, key) is None:
-            scenario = scenario.model_copy(update={"highway": hw.model_copy(
-                update={key: value})})
-            hw = scenario.highway
+    unset = {key: value for key, value in scene.items() if getattr(hw, key) is None}
+    if unset:
+        scenario = scenario.model_copy(update={"highway": hw.model_copy(update=unset)})
     with warnings.catch_warnings():
         # "roundabout-v0 is out of date": the scenario names the version it means.
         warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)

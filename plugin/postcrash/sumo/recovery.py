@@ -326,15 +326,12 @@ class Recovery(StepListener):
         # SUMO's vehicles have no yaw rate to speak of; their lateral speed is the sublane's.
         ego = impact.Body(params.m, params.iz, 0.0, 0.0, v.getSpeed(vid), v.getLateralSpeed(vid),
                           0.0)
-        contact = impact.contact(striker.face, striker.offset_m, length, width)
         half = 0.5 * (length if striker.face in ("left", "right") else width)
         if abs(striker.offset_m) > half:
             raise InputError(f"{where}.offset_m = {striker.offset_m}: expected a point on the "
                              f"ego's {striker.face} face, within ±{half:g} m of its centre")
-        before = striker.body(contact, **host)
         try:
-            self.impact = impact.solve(ego, before, contact, striker.restitution,
-                                       striker.contact_friction)
+            self.impact = striker.strike(ego, length, width, **host)
         except impact.NoApproach as e:
             raise InputError(f"{where}: {e} (at {self.time:g} s)") from None
         after = self.impact.ego
@@ -350,7 +347,8 @@ class Recovery(StepListener):
         self.striker = EgoRun(
             self.sim, self.scenario, self.event, label, self._dt, vid=striker.vehicle,
             start=EgoState(*self.impact.striker_in_world(x, y, psi, striker.heading_deg)),
-            vehicle=params.with_overrides(m=before.mass, iz=before.iz),
+            vehicle=params.with_overrides(m=self.impact.striker_before.mass,
+                                          iz=self.impact.striker_before.iz),
             control=striker.control.spec(), touching=(vid,))
 
     def close(self) -> None:
