@@ -8,15 +8,21 @@ and the same run integrated in one go give the same numbers, bit for bit.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
+from postcrash.control import layout as L
 from postcrash.control.kernel import inputs, update
 from postcrash.control.layout import D_ACT, NEXT_K
-from postcrash.models import dynamic, kinematic, planar, tyre_use
+from postcrash.models import MODEL_IDS, TYRE_IDS, dynamic, kinematic, model_id, planar, tyre_use
 from postcrash.vehicle import MAX_BRAKE, MAX_FORCE, MAX_STEER, MAX_STEER_RATE
+
+_MODEL_NUMBERS = {model_id(m, t) for m in MODEL_IDS for t in TYRE_IDS}
 
 # Columns of a log row: the state, the inputs applied, and what the tyres do there: the
 # lateral acceleration a_y = vy' + vx·wz, the larger share of an axle's friction circle used,
@@ -123,7 +129,7 @@ def _ramp(d0, d_end, h, p):
     return 0.5 * (d0 + d1), d1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _log_row(out, row, t, model, vx, vy, wz, x, y, psi, d, f, p, kin):
     if kin:
         use, sliding, ay = 0.0, False, vx * wz  # the kinematic model's tyres do not slip
@@ -151,7 +157,8 @@ def _params(a):
 
 
 @njit(cache=True)
-def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_log, out, row):
+def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps_per_log, out,
+             row):
     """Advance ``state`` (vx, vy, wz, x, y, ψ; updated in place) by n RK4 steps from global
     step k0, logging into ``out[row:]`` after every step whose end is a multiple of
     steps_per_log.
@@ -174,8 +181,8 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
                or p[MAX_STEER_RATE] < math.inf)
     rate_limited = p[MAX_STEER_RATE] < math.inf
     if k0 >= cs[NEXT_K]:
-        update(k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
-    d, f = inputs(k0 * h, c, cs)
+        update(kind, k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
+    d, f = inputs(kind, k0 * h, c, cs)
     if limited:
         d, f = _actuate(d, f, p)
         if rate_limited:
@@ -183,8 +190,8 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
     # Steps left until the next log row: a countdown, not a modulo each step.
     until_log = steps_per_log - k0 % steps_per_log
     for k in range(k0, k0 + n):
-        d_half, f_half = inputs((k + 0.5) * h, c, cs)
-        d_end, f_end = inputs((k + 1) * h, c, cs)
+        d_half, f_half = inputs(kind, (k + 0.5) * h, c, cs)
+        d_end, f_end = inputs(kind, (k + 1) * h, c, cs)
         if limited:
             d_half, f_half = _actuate(d_half, f_half, p)
             d_end, f_end = _actuate(d_end, f_end, p)
@@ -211,8 +218,8 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
         x, y, psi = _flush(nx), _flush(ny), _flush(npsi)
         if k + 1 >= cs[NEXT_K]:
             # An update at the step's end, from the state there: the log shows its inputs.
-            update(k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
-            command, f_end = inputs((k + 1) * h, c, cs)
+            update(kind, k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
+            command, f_end = inputs(kind, (k + 1) * h, c, cs)
             if limited:
                 command, f_end = _actuate(command, f_end, p)
             if not rate_limited:
@@ -229,14 +236,15 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
 
 
 @njit(cache=True)
-def log_state(state, k, h, model, params, c, cs, path, min_speed, out, row):
+def _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, row):
     """Write the log row of ``state`` at global step k (t = k·h), after the controller's update
     if one falls on k (the start of a run). A rate-limited steering starts at 0, as the car
     drove straight before the impact."""
     p = _params(params)
     if k >= cs[NEXT_K]:
-        update(k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5], p, path)
-    d, f = inputs(k * h, c, cs)
+        update(kind, k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5], p,
+               path)
+    d, f = inputs(kind, k * h, c, cs)
     d, f = _actuate(d, f, p)
     if p[MAX_STEER_RATE] < math.inf:
         d = cs[D_ACT]
@@ -245,7 +253,67 @@ def log_state(state, k, h, model, params, c, cs, path, min_speed, out, row):
              d, f, p, kin)
 
 
-@njit(cache=True, parallel=True, nogil=True)
+class Kernel(NamedTuple):
+    """The kernels of one model and one control kind, compiled for them alone (their
+    signatures: those of the module's functions of the same names, less model and kind)."""
+
+    run_steps: Callable
+    log_state: Callable
+    batch: Callable
+
+
+@functools.cache
+def kernel(model: int, kind: int) -> Kernel:
+    """The kernels of kernel model number ``model`` (``models.model_id``) under control kind
+    ``kind`` (``control.layout.KIND_IDS``).
+
+    Both are compile-time constants of these functions: a run compiles its model's equations,
+    its tyres and its controller, not every combination, and each function compiles on its
+    first call (numba caches each pair). The numbers are the same whatever compiles them, so
+    a run is the same bit for bit as the kernels that take model and kind at run time.
+    """
+    model, kind = int(model), int(kind)
+    if model not in _MODEL_NUMBERS or kind not in L.KIND_IDS.values():
+        raise ValueError(f"no kernel for model {model} and control kind {kind}")
+
+    @njit(cache=True)
+    def run_steps(state, k0, n, h, params, c, cs, path, min_speed, steps_per_log, out, row):
+        return _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed,
+                        steps_per_log, out, row)
+
+    @njit(cache=True)
+    def log_state(state, k, h, params, c, cs, path, min_speed, out, row):
+        _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, row)
+
+    @njit(cache=True, parallel=True, nogil=True)
+    def batch(states, n, h, params, controls, cstates, path, min_speed, steps_per_log, out,
+              first_kinematic, diverged):
+        for r in prange(states.shape[0]):
+            _first_row(model, kind, states[r], 0, h, params[r], controls[r], cstates[r], path,
+                       min_speed[r], out[r], 0)
+            _, first_kinematic[r], diverged[r] = _advance(
+                model, kind, states[r], 0, n, h, params[r], controls[r], cstates[r], path,
+                min_speed[r], steps_per_log, out[r], 1)
+
+    return Kernel(run_steps, log_state, batch)
+
+
+def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_log, out, row):
+    """Advance ``state`` (vx, vy, wz, x, y, ψ; updated in place) by n RK4 steps from global
+    step k0, logging into ``out[row:]``: ``_advance`` compiled for the model and for the kind
+    of the control record ``c``. Returns (next free row, first global step taken kinematically
+    or -1, the step that diverged or -1)."""
+    return kernel(model, int(c[L.KIND])).run_steps(state, k0, n, h, params, c, cs, path,
+                                                   min_speed, steps_per_log, out, row)
+
+
+def log_state(state, k, h, model, params, c, cs, path, min_speed, out, row):
+    """Write the log row of ``state`` at global step k (``_first_row``, compiled for the model
+    and the kind of ``c``)."""
+    kernel(model, int(c[L.KIND])).log_state(state, k, h, params, c, cs, path, min_speed, out,
+                                            row)
+
+
 def integrate_batch(states, n, h, models, params, controls, cstates, path, min_speed,
                     steps_per_log, out, first_kinematic, diverged):
     """Integrate N independent runs from t = 0 for n steps each, in parallel; without the GIL,
@@ -255,13 +323,22 @@ def integrate_batch(states, n, h, models, params, controls, cstates, path, min_s
     states (N, 6) and cstates (N, N_CSTATE) are advanced in place; out (N, n // steps_per_log
     + 1, N_LOG) receives each run's log from t = 0; first_kinematic (N,) the first step taken
     kinematically, or -1; diverged (N,) the step that diverged, or -1 (the log ends before it).
+    Runs of one model and control kind go through that pair's kernel together.
     """
-    for r in prange(states.shape[0]):
-        log_state(states[r], 0, h, models[r], params[r], controls[r], cstates[r], path,
-                  min_speed[r], out[r], 0)
-        _, first_kinematic[r], diverged[r] = run_steps(
-            states[r], 0, n, h, models[r], params[r], controls[r], cstates[r], path,
-            min_speed[r], steps_per_log, out[r], 1)
+    kinds = controls[:, L.KIND].astype(np.int64)
+    pairs = np.unique(np.stack([np.asarray(models, np.int64), kinds]), axis=1).T
+    if len(pairs) == 1:
+        kernel(*pairs[0]).batch(states, n, h, params, controls, cstates, path, min_speed,
+                                steps_per_log, out, first_kinematic, diverged)
+        return
+    for model, kind in pairs:
+        rows = np.flatnonzero((models == model) & (kinds == kind))
+        s, cs, o = states[rows], cstates[rows], out[rows]
+        fk, dv = first_kinematic[rows], diverged[rows]
+        kernel(model, kind).batch(s, n, h, params[rows], controls[rows], cs, path,
+                                  min_speed[rows], steps_per_log, o, fk, dv)
+        states[rows], cstates[rows], out[rows] = s, cs, o
+        first_kinematic[rows], diverged[rows] = fk, dv
 
 
 def new_log(n_rows: int) -> np.ndarray:

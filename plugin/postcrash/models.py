@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from postcrash.vehicle import (
     C_AF,
@@ -47,7 +48,7 @@ def model_id(name: str, tyres: str = "linear") -> int:
     return MODEL_IDS[name] + _BODIES * TYRE_IDS[tyres]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sin_cos(d):
     """sin and cos of a steering angle. The recovery law steers only inside its windows;
     skipping libm for the exact zero outside them saves a third of the kernel's time."""
@@ -56,7 +57,7 @@ def sin_cos(d):
     return math.sin(d), math.cos(d)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def generalized(vx, vy, wz, d, f, p):
     """Paper eqs. 7-9 term by term as printed (DESIGN §3.1); ½ρC_dA_F is the lumped K_d."""
     m, iz, lf, lr = p[M], p[IZ], p[LF], p[LR]
@@ -80,7 +81,7 @@ def generalized(vx, vy, wz, d, f, p):
     return dvx, dvy, dwz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def reference_3dof(vx, vy, wz, d, f, p):
     """MATLAB "Vehicle Body 3DOF Single Track" with the external force f on each axle,
     linear tyres, no load transfer, no tyre lag (DESIGN §3.3)."""
@@ -96,7 +97,7 @@ def reference_3dof(vx, vy, wz, d, f, p):
     return dvx, dvy, dwz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def kinematic(vx, d, f, p):
     """Kinematic single-track model about the CG, taken below ``min_speed`` (DESIGN §3.5).
 
@@ -114,13 +115,13 @@ def kinematic(vx, d, f, p):
     return dvx, vx * p[LR] * tan_d / wheelbase, vx * tan_d / wheelbase
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def planar(vx, vy, wz, sin_psi, cos_psi):
     """World-frame velocity of the CG and the yaw rate: (x', y', ψ')."""
     return vx * cos_psi - vy * sin_psi, vx * sin_psi + vy * cos_psi, wz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def fiala(z, c, fz, mu, f):
     """Fiala's brush tyre on one axle with a friction circle (DESIGN §3.6): (Fx, Fy, the
     friction's limit μ·Fz, sliding). z is the slip (tan α), c the axle's cornering stiffness,
@@ -139,7 +140,7 @@ def fiala(z, c, fz, mu, f):
     return fx, -peak if z > 0.0 else peak, limit, True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def pacejka(alpha, fz, mu, f, p):
     """CommonRoad's lateral Magic Formula (``tire_model.formula_lateral``, camber 0) on one axle,
     its peak D scaled by the friction and shared with the tractive force by a friction circle
@@ -155,7 +156,7 @@ def pacejka(alpha, fz, mu, f, p):
     return fx, fy, limit, abs(x) >= p[TYRE_X_PEAK]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
     """Each axle's (Fx, Fy), the larger share of an axle's friction circle used, and whether
     an axle slides, for saturating tyres; static loads Fz = m·g·l_other/L. (The share is only
@@ -184,7 +185,7 @@ def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
     return fxf, fyf, fxr, fyr, lim_f, lim_r, sf or sr
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p):
     """The single-track balance with axle forces (DESIGN §3.6): the generalized model's, with
     its rolling resistance, or the 3DOF model's (§3.3), without."""
@@ -198,9 +199,7 @@ def balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p):
     return dvx, dvy, dwz
 
 
-@njit(cache=True, inline="always")
-def dynamic(model, vx, vy, wz, d, f, p):
-    """(vx', vy', wz') of kernel model number ``model`` (``model_id``)."""
+def _dynamic_any(model, vx, vy, wz, d, f, p):
     if model == GENERALIZED:
         return generalized(vx, vy, wz, d, f, p)
     if model == REFERENCE_3DOF:
@@ -210,27 +209,93 @@ def dynamic(model, vx, vy, wz, d, f, p):
     return balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p)
 
 
-@njit(cache=True, inline="always")
+def _tyre_use_any(model, vx, vy, wz, d, f, p):
+    if model < _BODIES:
+        return _linear_use(model == REFERENCE_3DOF, vx, vy, wz, d, f, p)
+    return _saturating_use(model // _BODIES, model % _BODIES == REFERENCE_3DOF,
+                           vx, vy, wz, d, f, p)
+
+
+_dynamic_compiled = njit(cache=True)(_dynamic_any)
+_tyre_use_compiled = njit(cache=True)(_tyre_use_any)
+
+
+def dynamic(model, vx, vy, wz, d, f, p):
+    """(vx', vy', wz') of kernel model number ``model`` (``model_id``).
+
+    In compiled code a model known when the kernel is compiled (a literal: ``integrate.kernel``
+    passes its own) compiles that model alone; any other model number picks it at run time.
+    """
+    return _dynamic_compiled(model, vx, vy, wz, d, f, p)
+
+
 def tyre_use(model, vx, vy, wz, d, f, p):
     """(the larger share of an axle's friction circle used, whether an axle slides). Linear
     tyres know no friction: their share is what the friction would have to give (the paper's
-    Case 1 asks for many times it)."""
-    if model < _BODIES:
-        lf, lr = p[LF], p[LR]
-        wheelbase = lf + lr
-        weight = p[M] * p[G]
-        if model == REFERENCE_3DOF:
-            zf, zr = math.atan2(vy + lf * wz, vx) - d, math.atan2(vy - lr * wz, vx)
-        else:
-            zf, zr = (vy + lf * wz) / vx - d, (vy - lr * wz) / vx
-        uf = math.hypot(f, 2.0 * p[C_AF] * zf) / (p[FRICTION] * weight * lr / wheelbase)
-        ur = math.hypot(f, 2.0 * p[C_AR] * zr) / (p[FRICTION] * weight * lf / wheelbase)
-        return max(uf, ur), False
-    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(
-        model // _BODIES, model % _BODIES == REFERENCE_3DOF, vx, vy, wz, d, f, p)
+    Case 1 asks for many times it). Compiled per model as ``dynamic`` is."""
+    return _tyre_use_compiled(model, vx, vy, wz, d, f, p)
+
+
+@njit(cache=True, forceinline=True)
+def _linear_use(reference, vx, vy, wz, d, f, p):
+    lf, lr = p[LF], p[LR]
+    wheelbase = lf + lr
+    weight = p[M] * p[G]
+    if reference:
+        zf, zr = math.atan2(vy + lf * wz, vx) - d, math.atan2(vy - lr * wz, vx)
+    else:
+        zf, zr = (vy + lf * wz) / vx - d, (vy - lr * wz) / vx
+    uf = math.hypot(f, 2.0 * p[C_AF] * zf) / (p[FRICTION] * weight * lr / wheelbase)
+    ur = math.hypot(f, 2.0 * p[C_AR] * zr) / (p[FRICTION] * weight * lf / wheelbase)
+    return max(uf, ur), False
+
+
+@njit(cache=True, forceinline=True)
+def _saturating_use(tyres, reference, vx, vy, wz, d, f, p):
+    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(tyres, reference, vx, vy, wz, d,
+                                                            f, p)
     use_f = math.hypot(fxf, fyf) / lim_f if lim_f > 0.0 else 1.0
     use_r = math.hypot(fxr, fyr) / lim_r if lim_r > 0.0 else 1.0
     return max(use_f, use_r), sliding
+
+
+def _one_model(model: int, name: str):
+    """The compiled body of ``dynamic`` or ``tyre_use`` (``name``) for one model number."""
+    body, tyres = model % _BODIES, model // _BODIES
+    reference = body == REFERENCE_3DOF
+    if name == "dynamic":
+        if model == GENERALIZED:
+            return lambda model, vx, vy, wz, d, f, p: generalized(vx, vy, wz, d, f, p)
+        if model == REFERENCE_3DOF:
+            return lambda model, vx, vy, wz, d, f, p: reference_3dof(vx, vy, wz, d, f, p)
+
+        def saturating(model, vx, vy, wz, d, f, p):
+            fxf, fyf, fxr, fyr, _, _, _ = axle_forces(tyres, reference, vx, vy, wz, d, f, p)
+            return balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p)
+
+        return saturating
+    if tyres == LINEAR:
+        return lambda model, vx, vy, wz, d, f, p: _linear_use(reference, vx, vy, wz, d, f, p)
+    return lambda model, vx, vy, wz, d, f, p: _saturating_use(tyres, reference, vx, vy, wz, d,
+                                                              f, p)
+
+
+def _dynamic_for(model, vx, vy, wz, d, f, p):
+    if isinstance(model, types.IntegerLiteral):
+        return _one_model(model.literal_value, "dynamic")
+    return _dynamic_any
+
+
+def _tyre_use_for(model, vx, vy, wz, d, f, p):
+    if isinstance(model, types.IntegerLiteral):
+        return _one_model(model.literal_value, "tyre_use")
+    return _tyre_use_any
+
+
+overload(dynamic, prefer_literal=True,
+         jit_options={"forceinline": True})(_dynamic_for)
+overload(tyre_use, prefer_literal=True,
+         jit_options={"forceinline": True})(_tyre_use_for)
 
 
 @njit(cache=True)

@@ -14,13 +14,13 @@ from numba import njit
 from postcrash.path import PKAPPA, PS, PTHETA, PX, PY
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def wrap(a):
     """An angle in [-π, π)."""
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _along(path, i, x, y):
     """(u, lateral, length) of (x, y) on segment i: u in units of the segment (0 at its start,
     1 at its end), lateral distance from its chord (left positive)."""

@@ -18,7 +18,7 @@ def block(c, decel_mps2: float, until_mps: float) -> None:
     c[DECEL], c[UNTIL] = decel_mps2, until_mps
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def update(c, cs, vx, p):
     """The force on each axle: the deceleration with the drag made up for (two driven axles),
     then, at the end speed, the force that holds it."""

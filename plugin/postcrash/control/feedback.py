@@ -150,7 +150,7 @@ def block(c: np.ndarray, model: int, p: tuple, period_s: float) -> None:
     c[K_YAW], c[AHEAD] = YAW_GAIN, PREDICT_S
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _row(c, vx, j):
     """Entry j of the table's row interpolated at speed vx (clamped to the table's speeds)."""
     n = int(c[ROWS])
@@ -167,7 +167,7 @@ def _row(c, vx, j):
     return c[lo + j] + w * (c[lo + N_ROW + j] - c[lo + j])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     """New steering rate and force from the state; the steering ramps from where it is."""
     i, e_y, theta, station = project(path, x, y, cs[L.PATH_I])

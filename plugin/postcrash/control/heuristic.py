@@ -98,7 +98,7 @@ def law(t, c):
     return math.radians(steer_deg), force
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def steady_state_steer(kappa, vx, p):
     """The steering that holds a curvature κ at speed vx on the linear single-track model:
     δ = κ·(L + K_us·vx²), K_us = m/L·(lr/Cf − lf/Cr) with the axles' stiffness C = 2Cα."""

@@ -1,9 +1,15 @@
 """The compiled seam between the RK4 kernel and the control kinds: the inputs at any time
-from a run's control record and state, and the update of a kind at its rate."""
+from a run's control record and state, and the update of a kind at its rate.
+
+Both take the kind as their first argument. A kind known when the kernel is compiled (a
+literal: ``integrate.kernel`` passes its own) compiles that kind's update alone; a kind read
+at run time compiles them all and picks one each call.
+"""
 
 from __future__ import annotations
 
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from postcrash.control import brake, feedback, heuristic
 from postcrash.control import layout as L
@@ -11,14 +17,16 @@ from postcrash.track import curvature_at, project
 
 
 @njit(cache=True, inline="always")
-def inputs(t, c, cs):
+def inputs(kind, t, c, cs):
     """(steering in rad, tractive force in N) at time t between two updates.
 
     The paper's law is a function of time, evaluated at every RK4 stage (plus a held
     feedforward on a curved path); "external" holds the caller's inputs; the closed-loop kinds
-    hold their force and ramp the steering at the rate of their last update.
+    hold their force and ramp the steering at the rate of their last update. Called at every
+    stage with the run's arrays, it is inlined into the kernel by numba (a call that LLVM
+    inlines would still count references to the arrays each time); it is small, and a literal
+    kind leaves LLVM one branch.
     """
-    kind = c[L.KIND]
     if kind == L.HEURISTIC or kind == L.NONE:
         d, f = heuristic.law(t, c)
         if cs[L.D_FF] != 0.0:
@@ -29,7 +37,7 @@ def inputs(t, c, cs):
     return cs[L.D_U] + cs[L.RATE] * (t - cs[L.T_U]), cs[L.F_U]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _feedforward(c, cs, vx, x, y, p, path):
     i, _, _, station = project(path, x, y, cs[L.PATH_I])
     cs[L.PATH_I] = i
@@ -37,10 +45,23 @@ def _feedforward(c, cs, vx, x, y, p, path):
     cs[L.D_FF] = heuristic.steady_state_steer(kappa, vx, p)
 
 
-@njit(cache=True, inline="always")
-def update(k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
-    """The kind's update at global sub-step k, from the state at its start."""
-    kind = c[L.KIND]
+def _feedback_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    feedback.update(c, cs, k * h, h, vx, vy, wz, x, y, psi, p, path)
+    cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
+
+
+def _brake_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    brake.update(c, cs, vx, p)
+    cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
+
+
+def _law_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    if kind == L.HEURISTIC and c[L.FEEDFORWARD] != 0.0:
+        _feedforward(c, cs, vx, x, y, p, path)
+    cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
+
+
+def _any_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     if kind == L.FEEDBACK:
         feedback.update(c, cs, k * h, h, vx, vy, wz, x, y, psi, p, path)
     elif kind == L.BRAKE:
@@ -48,3 +69,22 @@ def update(k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     elif kind == L.HEURISTIC and c[L.FEEDFORWARD] != 0.0:
         _feedforward(c, cs, vx, x, y, p, path)
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
+
+
+def update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    """The kind's update at global sub-step k, from the state at its start."""
+    raise TypeError("control.kernel.update is compiled code: call it from a kernel")
+
+
+_UPDATES = {L.NONE: _law_update, L.HEURISTIC: _law_update, L.EXTERNAL: _law_update,
+            L.FEEDBACK: _feedback_update, L.BRAKE: _brake_update}
+
+
+def _update_for(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    if isinstance(kind, types.IntegerLiteral):
+        return _UPDATES[kind.literal_value]
+    return _any_update
+
+
+overload(update, prefer_literal=True,
+         jit_options={"forceinline": True})(_update_for)
