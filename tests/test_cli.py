@@ -1,4 +1,6 @@
 import json
+import os
+import subprocess
 import sys
 
 import numpy as np
@@ -142,14 +144,16 @@ def test_a_long_run_reports_progress_and_runs_the_same(monkeypatch):
         assert np.array_equal(column, chunked.trajectory[name]), name
 
 
-def test_the_first_run_says_it_compiles(monkeypatch, tmp_path, capsys):
-    from postcrash.cli import _say_if_compiling
-
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
-    _say_if_compiling()
-    assert "compiling its kernels for this install, once" in capsys.readouterr().err
-    (tmp_path / "cache" / "postcrash").mkdir(parents=True)
-    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
-    (tmp_path / "cache" / "postcrash" / f"integrate.run_steps-1.{tag}.nbi").write_bytes(b"")
-    _say_if_compiling()
-    assert capsys.readouterr().err == ""
+def test_the_first_run_says_it_compiles_and_a_cached_one_does_not(tmp_path):
+    """Real processes on an empty numba cache: the first run of a kernel says it compiles,
+    the second loads the cache and says nothing of it."""
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    env.pop("NUMBA_CACHE_DIR", None)
+    args = [sys.executable, "-m", "postcrash", "run",
+            str(SCENARIOS / "paper_case1_generalized.toml"), "--set", "duration=1", "-o"]
+    first = subprocess.run([*args, str(tmp_path / "a")], env=env, capture_output=True,
+                           text=True, check=True)
+    assert "postcrash: compiling the kernels of this run's" in first.stderr
+    second = subprocess.run([*args, str(tmp_path / "b")], env=env, capture_output=True,
+                            text=True, check=True)
+    assert "compiling" not in second.stderr

@@ -101,16 +101,29 @@ def _summary(name: str, m: dict) -> str:
     return text + f", status {m['status']}"
 
 
-def _say_if_compiling() -> None:
-    """The first run after an install compiles the kernels (numba caches them): say so once,
-    rather than sit silent for a minute."""
-    import os
+_COMPILING = ("postcrash: compiling the kernels of this run's model, tyres and controller, "
+              "once (about 10 s; later runs load them from the cache)")
 
-    cache = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
-    mine = f"*.py{sys.version_info.major}{sys.version_info.minor}.nbi"  # numba's index files
-    if cache.name and not (cache.is_dir() and any(cache.rglob(mine))):
-        print("postcrash: compiling its kernels for this install, once (a minute or two; "
-              "later runs start in seconds)", file=sys.stderr, flush=True)
+
+def _say_if_compiling() -> None:
+    """Say so when numba compiles, once a process, rather than sit silent: the first run of a
+    model, tyres and control kind compiles their kernels; every later run loads them from
+    numba's cache, and numba's compile event (raised only when the cache has no code for the
+    function) stays silent."""
+    from numba.core import event
+
+    class Say(event.Listener):
+        said = False
+
+        def on_start(self, ev):
+            if not Say.said:
+                Say.said = True
+                print(_COMPILING, file=sys.stderr, flush=True)
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", Say())
 
 
 _PROGRESS_EVERY_S = 5.0
