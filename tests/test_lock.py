@@ -17,7 +17,8 @@ _spec.loader.exec_module(beyond_lock)
 
 def project_requirements() -> list[Requirement]:
     project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]
-    return [Requirement(r) for r in project["dependencies"] + project["optional-dependencies"]["test"]]
+    listed = project["dependencies"] + project["optional-dependencies"]["test"]
+    return [Requirement(r) for r in listed]
 
 
 @pytest.mark.parametrize("python", ["3.11", "3.12", "3.13"])
