@@ -1,5 +1,6 @@
 """postcrash run and postcrash video on the highway-env scenarios, as a user runs them."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -101,3 +102,18 @@ def test_bad_highway_input_exits_2(tmp_path):
         r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "o", *args)
         assert r.returncode == 2 and needle in r.stderr, (sets, r.stderr)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_random_road_runs_with_noise_and_exits_2_naming_it_without(tmp_path):
+    r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "x", "--set",
+                "highway.env=random-road-v0", "--set", "duration=2.0", "--set",
+                "collision.time=1.0", "--set", "collision.vy0=1.0")
+    if importlib.util.find_spec("noise") is None:
+        assert r.returncode == 2, r.stderr
+        assert ("highway.env = 'random-road-v0': expected the package 'noise' installed (pip "
+                "install noise)") in r.stderr
+        assert "Traceback" not in r.stderr
+        assert list(tmp_path.iterdir()) == []
+    else:
+        assert r.returncode == 0, r.stderr
+        assert json.loads((tmp_path / "x" / "metrics.json").read_text())["status"] == "ok"

@@ -2,7 +2,9 @@
 runs to the recovery's end, the traffic reacts, the feedback recovers on straight and curved
 roads, nothing changes before the impact, gymnasium's checker passes."""
 
+import importlib.util
 import math
+import sys
 import warnings
 
 import gymnasium as gym
@@ -12,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 
 import postcrash  # noqa: F401  (registers the environment)
 from postcrash.errors import InputError
-from postcrash.highway import CollisionInjection
+from postcrash.highway import CollisionInjection, making
 from postcrash.highway.injection import env_idle_action
 
 SEED = 1
@@ -242,13 +244,28 @@ def _registered():
     return sorted(k for k, spec in gym.registry.items() if "highway_env" in str(spec.entry_point))
 
 
+def refused_for_a_missing_package(env_id: str, error: InputError) -> str:
+    """The package an InputError of ``making.make`` names as missing; checked to be one that
+    cannot be imported here."""
+    message = str(error)
+    assert message.startswith(f"test: highway.env = {env_id!r}: expected the package "), message
+    package = message.split("'")[3]
+    assert f"(pip install {package})" in message and f"{env_id} imports it" in message
+    assert importlib.util.find_spec(package) is None, package
+    return package
+
+
 @pytest.mark.parametrize("env_id", _registered())
 def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(env_id):
-    """All of highway-env 1.12's environments: one ego, the recovery runs to its end with
-    finite metrics (parking's ego starts off the lanes: left_road); several egos: refused."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        base = gym.make(env_id)
+    """All of highway-env's environments, whatever its release registers: one ego, the
+    recovery runs to its end with finite metrics (parking's ego starts off the lanes:
+    left_road); several egos: refused; one that needs a package of its own that is not
+    installed (random-road-v0 without noise): refused, naming it."""
+    try:
+        base = making.make(env_id, "test")
+    except InputError as e:
+        refused_for_a_missing_package(env_id, e)
+        return
     frequency = base.unwrapped.config["simulation_frequency"]
     keywords = dict(duration=2.0, substep=1.0 / (60 * frequency), log_interval=1.0 / frequency,
                     collision={"time": 1.0, "vy0": 1.0}, control={"kind": "feedback"})
@@ -265,3 +282,39 @@ def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(en
     for key, value in recovery.items():
         if isinstance(value, float):
             assert math.isfinite(value), key
+
+
+def test_random_road_runs_an_impact_to_its_end_where_noise_is_installed():
+    """highway-env's random-road-v0 generates its road with the optional package noise: with
+    it, an impact runs to the recovery's end; without it, postcrash refuses it naming noise."""
+    try:
+        base = making.make("random-road-v0", "test")
+    except InputError as e:
+        assert refused_for_a_missing_package("random-road-v0", e) == "noise"
+        return
+    env = CollisionInjection(base, duration=2.0, substep=SUB_15HZ,
+                             collision={"time": 1.0, "vy0": 1.0}, control={"kind": "feedback"})
+    run = episode(env)
+    recovery = run["info"]["recovery"]
+    assert run["truncated"] and recovery["status"] == "ok", recovery["status"]
+    assert env.takeover.t == pytest.approx(2.0)
+    assert math.isfinite(recovery["peak_lateral_deviation_m"])
+
+
+def test_without_noise_random_road_is_refused_naming_it(monkeypatch):
+    """noise made unimportable (None in sys.modules): making the environment is refused with
+    InputError naming it, and so is the wrapper's reset of one made while it was there."""
+    made = None
+    if importlib.util.find_spec("noise") is not None:
+        made = gym.make("random-road-v0")
+    monkeypatch.setitem(sys.modules, "noise", None)
+    with pytest.raises(InputError) as e:
+        making.make("random-road-v0", "test")
+    assert refused_for_a_missing_package("random-road-v0", e.value) == "noise"
+    assert 'pip install "highway-env[random-road]"' in str(e.value)  # highway-env's own word
+    if made is not None:
+        env = CollisionInjection(made, substep=SUB_15HZ, collision={"time": 1.0})
+        with pytest.raises(InputError, match=r"random-road-v0: expected the package 'noise' "
+                                             r"installed \(pip install noise\)") as e:
+            env.reset(seed=1)
+        assert str(e.value).startswith("postcrash.highway.CollisionInjection: ")

@@ -11,11 +11,12 @@ vy0, wz0).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 
-from postcrash.highway.injection import CollisionInjection
+if TYPE_CHECKING:
+    from postcrash.highway.injection import CollisionInjection
 
 BASE_ENV = "highway-fast-v0"
 # highway-fast-v0's config for postcrash's highway.
@@ -40,6 +41,16 @@ DEFAULTS = {
 def collision_recovery_env(config: dict | None = None, render_mode: str | None = None,
                            **scenario: Any) -> CollisionInjection:
     """The registered environment's entry point."""
+    # Imported here: the constants above serve the scenario's checks without highway-env's
+    # vehicles and postcrash's kernels.
+    from postcrash.errors import InputError
+    from postcrash.highway import ENV_ID
+    from postcrash.highway.injection import CollisionInjection
+
+    if "env" in scenario:
+        raise InputError(f"{ENV_ID}: env = {scenario['env']!r}: expected no env: this is "
+                         f"CollisionInjection on {BASE_ENV}; on another environment, "
+                         "CollisionInjection(gymnasium.make(id), ...)")
     env = gymnasium.make(BASE_ENV, config={**HIGHWAY_CONFIG, **(config or {})},
                          render_mode=render_mode)
     merged = {**DEFAULTS, **scenario}

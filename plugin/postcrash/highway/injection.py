@@ -47,6 +47,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import DependencyNotInstalled
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import (
     ContinuousAction,
@@ -62,6 +63,7 @@ from postcrash.control import ControlSpec, RecoveryLaw
 from postcrash.errors import InputError
 from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
+from postcrash.highway.making import missing_package_error
 from postcrash.highway.road import FastRoad
 from postcrash.path import ReferencePath
 from postcrash.scenario import (
@@ -108,7 +110,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         highway = dict(scenario.get("highway") or {})
         for key in _ENV_MAKING_KEYS:
             if key in highway and key not in ("simulation_frequency", "policy_frequency"):
-                where = "env.reset(seed=...)" if key == "seed" else "gymnasium.make's config"
+                where = {"seed": "env.reset(seed=...)",
+                         "env": "the environment wrapped (gymnasium.make(id))"}.get(
+                             key, "gymnasium.make's config")
                 raise InputError(f"{SOURCE}: highway.{key}: makes the environment; expected "
                                  f"it in {where}, not in the wrapper's keywords")
         if scenario.get("backend", "highway") != "highway":
@@ -167,8 +171,17 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
     # --- the episode ------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
         base = _highway_env(self.env)
+        try:
+            obs, info = self.env.reset(seed=seed, options=options)
+        except (ImportError, DependencyNotInstalled) as e:
+            # An environment that imports an optional package of its own at reset
+            # (random-road-v0's road generator imports noise at every reset).
+            env_id = base.spec.id if base.spec is not None else type(base).__name__
+            refusal = missing_package_error(f"{self._source}: {env_id}", env_id, e)
+            if refusal is None:
+                raise
+            raise refusal from e
         if len(base.controlled_vehicles) != 1:
             raise ValueError(f"{SOURCE}: the environment has {len(base.controlled_vehicles)} "
                              "controlled vehicles; the wrapper takes over one ego")

@@ -14,15 +14,15 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-import warnings
 from pathlib import Path
 
 import gymnasium
 import numpy as np
 
 from postcrash.highway import env as fast_highway
+from postcrash.highway import making
 from postcrash.highway.injection import CollisionInjection, env_idle_action, injection
-from postcrash.scenario import HIGHWAY_ENV_KEYS, HighwaySection, Scenario
+from postcrash.scenario import HighwaySection, Scenario
 
 
 def highway_section(scenario: Scenario) -> HighwaySection:
@@ -35,24 +35,6 @@ HIGHWAY_VIDEO_CONFIG = {"screen_width": 900, "screen_height": 240, "scaling": 8.
 VIDEO_CONFIG = {"show_trajectories": True}
 
 
-def env_config(scenario: Scenario, overrides: dict | None = None) -> dict:
-    """The environment's config for a scenario: postcrash's highway's for the default
-    environment, the [highway] keys the environment has, its ``config`` table, ``overrides``."""
-    hw = highway_section(scenario)
-    config = dict(fast_highway.HIGHWAY_CONFIG) if hw.env == fast_highway.BASE_ENV else {}
-    keys = _config_keys(hw.env)
-    config.update({k: getattr(hw, k) for k in HIGHWAY_ENV_KEYS
-                   if getattr(hw, k) is not None and k in keys})
-    return {**config, **hw.config, **(overrides or {})}
-
-
-def _config_keys(env_id: str) -> set[str]:
-    from gymnasium.envs.registration import load_env_creator
-
-    creator = load_env_creator(gymnasium.spec(env_id).entry_point)
-    return set(creator.default_config()) if hasattr(creator, "default_config") else set()
-
-
 def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict | None = None,
              source: str = "scenario") -> CollisionInjection:
     """The scenario's environment, wrapped; ``source`` names the scenario in errors."""
@@ -61,11 +43,8 @@ def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict
     unset = {key: value for key, value in scene.items() if getattr(hw, key) is None}
     if unset:
         scenario = scenario.model_copy(update={"highway": hw.model_copy(update=unset)})
-    with warnings.catch_warnings():
-        # "roundabout-v0 is out of date": the scenario names the version it means.
-        warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
-        base = gymnasium.make(hw.env, config=env_config(scenario, overrides),
-                              render_mode=render_mode)
+    base = making.make(hw.env, source, config=making.env_config(hw, overrides),
+                       render_mode=render_mode)
     return CollisionInjection.for_scenario(base, scenario, source)
 
 
