@@ -115,3 +115,20 @@ def test_toml_syntax_error_and_missing_file(tmp_path):
 def test_validate_is_strict_about_booleans_for_numbers():
     with pytest.raises(InputError, match="collision.vy0"):
         validate({"collision": {"vy0": True}}, "x.toml")
+
+
+@pytest.mark.parametrize(("env", "needles"), [
+    ("nope-v0", ["highway.env = 'nope-v0'", "registered", "'highway-fast-v0'",
+                 "'roundabout-v0'"]),
+    ("roundabot-v0", ["highway.env = 'roundabot-v0'", "the closest: 'roundabout-v0'"]),
+    ("Highway-v0", ["the closest: 'highway-v0'"]),
+    ("CartPole-v1", ["highway.env = 'CartPole-v1'", "a highway-env environment"]),
+    ("postcrash/CollisionRecovery-v0", ["env = 'highway-fast-v0' is the same environment"]),
+    ("intersection-multi-agent-v0", ["one controlled vehicle"]),
+])
+def test_an_environment_postcrash_cannot_wrap_is_refused_at_load(tmp_path, env, needles):
+    path = write(tmp_path, f'backend = "highway"\n[highway]\nenv = "{env}"\n')
+    with pytest.raises(InputError) as e:
+        load_scenario(path)
+    for needle in needles:
+        assert needle in str(e.value), str(e.value)

@@ -449,6 +449,8 @@ class Scenario(_Section):
 
     @model_validator(mode="after")
     def _steps_fit(self, info: ValidationInfo) -> Scenario:
+        context = info.context or {}
+        frequencies = self._highway_frequencies(context) if self.backend == "highway" else None
         if self.substep > self.log_interval:
             raise ValueError(f"substep|{self.substep}|at most log_interval ({self.log_interval})")
         if not _whole(self.log_interval, self.substep):
@@ -483,11 +485,28 @@ class Scenario(_Section):
                 key = "collision" if not isinstance(self.collision, list) else f"collision[{i}]"
                 self._check_striker(event, f"{key}.striker")
         if self.backend == "sumo":
-            context = info.context or {}
             self._check_sumo(context["step_length"] if context.get("attached") else None)
         if self.backend == "highway":
-            self._check_highway()
+            self._check_highway(*frequencies)
         return self
+
+    def _highway_frequencies(self, context: dict) -> tuple[int, int]:
+        """(simulation, policy) frequency in Hz of the environment: the running one's (the
+        section has them from the validation's context), else that of the environment the
+        section makes (``highway.env`` checked first)."""
+        hw = self.highway or HighwaySection()
+        if "simulation_frequency" in context:
+            return hw.simulation_frequency, hw.policy_frequency
+        from postcrash.highway import making
+
+        problem = making.env_problem(hw.env)
+        if problem is not None:
+            raise ValueError(f"highway.env|{hw.env!r}|{problem}")
+        config = making.config_in_effect(hw)
+        if making.several_egos(config):
+            raise ValueError(f"highway.env|{hw.env!r}|an environment with one controlled "
+                             "vehicle (the wrapper takes over one ego)")
+        return int(config["simulation_frequency"]), int(config["policy_frequency"])
 
     def _check_striker(self, event: CollisionSection, key: str) -> None:
         """The contact point on the ego's face; in the model backend, that the striker
@@ -510,27 +529,23 @@ class Scenario(_Section):
                              f"on the {striker.face} face|a striker that approaches the "
                              f"ego: {e}") from None
 
-    def _check_highway(self) -> None:
+    def _check_highway(self, frequency: int, policy: int) -> None:
         hw = self.highway or HighwaySection()
         if isinstance(self.collision, list):
             raise ValueError("collision|a list|one impact: highway-env has one ego")
-        if hw.simulation_frequency is None:
-            return  # the environment's own: checked when it is made
-        frame = 1.0 / hw.simulation_frequency
+        frame = 1.0 / frequency
         if not _whole(frame, self.substep):
+            own = "" if hw.simulation_frequency is not None else f" ({hw.env}'s own)"
             raise ValueError(
-                f"highway.simulation_frequency|{hw.simulation_frequency}|a frame (1 / frequency) "
-                f"of a whole number of substeps ({self.substep} s; at {hw.simulation_frequency} "
-                f"Hz {self._fitting_substep(frame)} would do)")
+                f"highway.simulation_frequency|{frequency}{own}|a frame (1 / frequency) of a "
+                f"whole number of substeps ({self.substep} s; at {frequency} Hz "
+                f"{self._fitting_substep(frame)} would do)")
         if not _whole_or_zero(self.collision.time, frame):
             raise ValueError(f"collision.time|{self.collision.time}|a whole number of frames "
                              f"({frame:g} s)")
-        policy = hw.policy_frequency
-        if policy is None:
-            return
-        if hw.simulation_frequency % policy:
+        if frequency % policy:
             raise ValueError(f"highway.policy_frequency|{policy}|a divisor of "
-                             f"simulation_frequency ({hw.simulation_frequency})")
+                             f"simulation_frequency ({frequency})")
         # The episode ends with the recovery, at the end of a policy step.
         if not _whole(self.collision.time + self.duration, 1.0 / policy):
             raise ValueError(f"duration|{self.duration}|a recovery that ends on a policy step: "

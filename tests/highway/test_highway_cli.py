@@ -104,6 +104,20 @@ def test_bad_highway_input_exits_2(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", ["run", "check"])
+def test_an_unknown_environment_exits_2_naming_the_closest(tmp_path, command):
+    out = ["-o", tmp_path / "x"] if command == "run" else []
+    for name, names in [("nope-v0", ["'highway-fast-v0'", "'roundabout-v0'"]),
+                        ("roundabot-v0", ["the closest: 'roundabout-v0'"])]:
+        r = run_cli(command, SCENARIOS / "highway_case1.toml", *out, "--set",
+                    f"highway.env={name}")
+        assert r.returncode == 2, r.stderr
+        assert f"highway.env = '{name}': expected an environment registered" in r.stderr
+        assert all(n in r.stderr for n in names), r.stderr
+        assert "Traceback" not in r.stderr and "internal failure" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_random_road_runs_with_noise_and_exits_2_naming_it_without(tmp_path):
     r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "x", "--set",
                 "highway.env=random-road-v0", "--set", "duration=2.0", "--set",

@@ -91,6 +91,18 @@ def env_config(hw: HighwaySection, overrides: dict | None = None) -> dict:
     return {**config, **hw.config, **(overrides or {})}
 
 
+def config_in_effect(hw: HighwaySection) -> dict:
+    """The whole config of the environment ``env_config`` makes: its own defaults under it
+    (what highway-env's ``AbstractEnv.configure`` does)."""
+    return {**_creator(hw.env).default_config(), **env_config(hw)}
+
+
+def several_egos(config: dict) -> bool:
+    """Whether an environment of this config has several controlled vehicles."""
+    action = config.get("action") or {}
+    return action.get("type") == "MultiAgentAction" or config.get("controlled_vehicles", 1) != 1
+
+
 def make(env_id: str, source: str, **kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make(env_id, **kwargs)``; an id that is not a highway-env environment, or
     a package the environment imports and that is not installed, raises InputError naming
