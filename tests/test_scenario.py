@@ -1,3 +1,4 @@
+import struct
 from pathlib import Path
 
 import pytest
@@ -5,7 +6,7 @@ import pytest
 from postcrash import control, vehicle
 from postcrash.errors import InputError
 from postcrash.paper import CASES, MODELS, paper_scenario
-from postcrash.scenario import load_scenario, parse_set, validate
+from postcrash.scenario import fitting_substep, load_scenario, parse_set, read_toml, validate
 
 from .conftest import SCENARIOS
 
@@ -115,6 +116,92 @@ def test_toml_syntax_error_and_missing_file(tmp_path):
 def test_validate_is_strict_about_booleans_for_numbers():
     with pytest.raises(InputError, match="collision.vy0"):
         validate({"collision": {"vy0": True}}, "x.toml")
+
+
+@pytest.mark.parametrize(("step", "intervals", "substep"), [
+    (0.1, (0.01, 0.01), 0.001),  # SUMO's 0.1 s step, the default log interval and rate
+    (0.05, (0.01, 0.01), 0.001),
+    (1 / 10, (0.01, 0.01), 0.001),  # highway-env at 10 Hz, 5 Hz
+    (1 / 5, (0.01, 0.01), 0.001),
+    (1 / 15, (0.01, 0.01), 1 / 1200),  # at 15 Hz, with the log interval and a 100 Hz update
+    (1 / 15, (), 1 / 1005),  # the frame alone
+    (0.1, (0.01, 1 / 30), 1 / 1200),  # a 30 Hz controller
+    (0.1, (0.0131,), 1e-4),
+    (0.0005, (0.01,), 0.0005),  # a step shorter than 1 ms is its own sub-step
+    (1 / 15, (0.01, 1 / 37), None),  # 1/11100 s: shorter than 0.1 ms
+    (0.1, (0.01234567891,), None),  # no fraction of a microsecond
+])
+def test_the_default_substep_is_the_longest_of_at_most_1_ms_that_fits(step, intervals, substep):
+    assert fitting_substep(step, *intervals) == substep
+
+
+def _without_substep(path: Path) -> dict:
+    data = read_toml(path)
+    data.setdefault("name", path.stem)
+    del data["substep"]
+    return data
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_scenario_at_1_ms_gets_the_float_0_001_as_its_default(path):
+    """Bit for bit: the paper's runs, the SUMO and highway scenarios at 0.1 s, 0.05 s and 10 Hz
+    run exactly as with substep = 0.001 written out."""
+    given = load_scenario(path)
+    default = validate(_without_substep(path), str(path), base=path.parent)
+    if given.substep == 0.001:
+        assert default.substep == 0.001
+        assert struct.pack("<d", default.substep) == struct.pack("<d", 0.001)
+        assert default.model_dump() == given.model_dump()
+    else:  # highway_roundabout's 1/900 s: roundabout-v0's 15 Hz frames
+        assert default.substep == 1 / 1200
+
+
+def test_the_default_substep_follows_the_environment_s_frame_and_is_not_given():
+    path = SCENARIOS / "highway_roundabout.toml"
+    data = _without_substep(path)
+    s = validate(data, str(path), base=path.parent)
+    assert s.substep == 1 / 1200  # roundabout-v0's own 15 Hz
+    assert "substep" not in s.model_dump(exclude_unset=True)  # a running host decides afresh
+    assert s.model_dump()["substep"] == 1 / 1200  # scenario.json: the sub-step used
+    data["highway"]["simulation_frequency"] = 10
+    assert validate(data, str(path), base=path.parent).substep == 0.001
+
+
+def test_the_default_substep_follows_sumo_s_step(tmp_path):
+    path = SCENARIOS / "sumo_case1.toml"
+    data = _without_substep(path)
+    data["sumo"]["step_length"] = 0.05
+    assert validate(data, str(path), base=path.parent).substep == 0.001
+    data["control"]["rate_hz"] = 30.0
+    assert validate(data, str(path), base=path.parent).substep == 1 / 1200
+
+
+@pytest.mark.parametrize(("scenario", "changes", "needles"), [
+    # No default fits: the message says what to change.
+    ("highway_roundabout.toml", {"control": {"rate_hz": 37.0}},
+     ["control.rate_hz = 37.0", "0.0001 to 0.001 s", "a 15 Hz frame", "or a substep"]),
+    ("sumo_case1.toml", {"log_interval": 0.01234567891},
+     ["log_interval = 0.01234567891", "SUMO's step (0.1 s)", "or a substep"]),
+    # A substep given that does not fit is refused naming it and the step, as before.
+    ("sumo_case1.toml", {"substep": 0.003, "log_interval": 0.03, "duration": 3.0,
+                         "control": {"rate_hz": 100 / 3}},
+     ["sumo.step_length = 0.1", "substep = 0.003;", "substep = 0.001 would do"]),
+    ("highway_roundabout.toml", {"substep": 0.001},
+     ["highway.simulation_frequency = 15 (roundabout-v0's own)", "substep = 0.001;",
+      "substep = 0.0008333333333333334 (1/1200 s) would do, as would no substep"]),
+])
+def test_a_substep_that_does_not_fit_names_what_to_change(scenario, changes, needles):
+    path = SCENARIOS / scenario
+    data = _without_substep(path)
+    for key, value in changes.items():
+        if isinstance(value, dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    with pytest.raises(InputError) as e:
+        validate(data, str(path), base=path.parent)
+    for needle in needles:
+        assert needle in str(e.value), str(e.value)
 
 
 @pytest.mark.parametrize(("env", "needles"), [

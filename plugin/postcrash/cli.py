@@ -113,6 +113,16 @@ def _say_if_compiling() -> None:
               "later runs start in seconds)", file=sys.stderr, flush=True)
 
 
+def _seconds(step: float) -> str:
+    """A step in s, as a fraction where it is one (1/1200 s, not 0.000833333 s)."""
+    import math
+
+    per_second = round(1.0 / step)
+    if f"{step:g}" != repr(step) and math.isclose(per_second * step, 1.0, rel_tol=1e-12):
+        return f"1/{per_second} s"
+    return f"{step:g} s"
+
+
 _PROGRESS_EVERY_S = 5.0
 _last_progress = [float("-inf")]
 
@@ -135,7 +145,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "check":
         scenario = load_scenario(args.scenario, args.sets)
         print(f"{args.scenario}: ok: {scenario.name!r}, backend {scenario.backend}, "
-              f"{scenario.duration:g} s at {scenario.substep:g} s sub-steps")
+              f"{scenario.duration:g} s at {_seconds(scenario.substep)} sub-steps")
         return EXIT_OK
     if args.command == "run":
         from postcrash.runner import run_to

@@ -11,6 +11,7 @@ import re
 import tomllib
 import typing
 import xml.etree.ElementTree as ET
+from fractions import Fraction
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -33,6 +34,12 @@ from postcrash.vehicle import VehicleParams
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
+
+DEFAULT_SUBSTEP_S = 0.001  # s: the model backend's RK4 step, the longest a host's default takes
+# A host's default sub-step is no shorter than this (ten times the RK4 work of 1 ms); where
+# none fits, the error names what to change.
+MIN_DEFAULT_SUBSTEP_S = 1e-4
+_STEP_DENOMINATOR = 10**6  # steps and intervals are read as fractions of at most 1/10**6 s
 
 
 class _Section(BaseModel):
@@ -431,7 +438,9 @@ class Scenario(_Section):
     name: str = "scenario"
     backend: Literal["model", "sumo", "highway"] = "model"
     duration: Positive = 20.0  # s of recovery after the collision
-    substep: Positive = 0.001  # s, RK4 step
+    # s, RK4 step. Not given: 1 ms in the model backend (the paper's); in a host the longest of
+    # at most 1 ms that fits its step (_default_substep), 1 ms at SUMO's 0.1 s and at 10 Hz.
+    substep: Positive = DEFAULT_SUBSTEP_S
     log_interval: Positive = 0.01  # s between trajectory rows
     vehicle: VehicleSection = VehicleSection()
     model: ModelSection = ModelSection()
@@ -451,6 +460,8 @@ class Scenario(_Section):
     def _steps_fit(self, info: ValidationInfo) -> Scenario:
         context = info.context or {}
         frequencies = self._highway_frequencies(context) if self.backend == "highway" else None
+        if "substep" not in self.model_fields_set:
+            self._default_substep(context, frequencies)
         if self.substep > self.log_interval:
             raise ValueError(f"substep|{self.substep}|at most log_interval ({self.log_interval})")
         if not _whole(self.log_interval, self.substep):
@@ -489,6 +500,55 @@ class Scenario(_Section):
         if self.backend == "highway":
             self._check_highway(*frequencies)
         return self
+
+    def _host_step(self, context: dict,
+                   frequencies: tuple[int, int] | None) -> tuple[float, str] | None:
+        """The host's step a sub-step must divide, in s, and what it is; None in the model
+        backend, or before a SUMO section there is (refused after)."""
+        if self.backend == "highway":
+            frequency = frequencies[0]
+            return 1.0 / frequency, f"a {frequency} Hz frame (1/{frequency} s)"
+        if self.backend == "sumo":
+            if context.get("attached"):
+                step = context["step_length"]
+                return step, f"the simulation's step ({step:g} s)"
+            if self.sumo is not None:
+                return self.sumo.step, f"SUMO's step ({self.sumo.step:g} s)"
+        return None
+
+    def _default_substep(self, context: dict, frequencies: tuple[int, int] | None) -> None:
+        """Where ``substep`` is not given, a host's step decides it: the longest sub-step of at
+        most 1 ms that divides the step and everything else that must be a whole number of
+        sub-steps, the log interval and the control's update period. At 15 Hz that is 1/1200
+        s, not 1/1005 s (the longest that divides the frame alone): 0.01 s of log interval
+        would be 10.05 of those, and a 100 Hz update 10.05 too. Rounding the update period to
+        10 sub-steps instead would run the controller at 100.5 Hz, not at the rate the
+        scenario says, and its log off the 0.01 s grid; 1/1200 s keeps both exact for 19 %
+        more RK4 steps. Wherever 1 ms fits (every SUMO step of whole milliseconds, 5 and 10
+        Hz frames) it is the float 0.001 exactly, as before."""
+        host = self._host_step(context, frequencies)
+        if host is None:
+            return
+        step, what = host
+        substep = fitting_substep(step, self.log_interval, 1.0 / self.control.rate_hz)
+        if substep is None:
+            if fitting_substep(step) is None:
+                raise ValueError(f"substep|not given|a substep given: none from "
+                                 f"{MIN_DEFAULT_SUBSTEP_S:g} to {DEFAULT_SUBSTEP_S:g} s "
+                                 f"divides {what}")
+            if fitting_substep(step, self.log_interval) is None:
+                raise ValueError(f"log_interval|{self.log_interval}|an interval that a "
+                                 f"sub-step of {MIN_DEFAULT_SUBSTEP_S:g} to "
+                                 f"{DEFAULT_SUBSTEP_S:g} s divides with {what} (or a "
+                                 "substep that divides both)")
+            raise ValueError(f"control.rate_hz|{self.control.rate_hz}|an update period "
+                             f"(1 / rate_hz) that a sub-step of {MIN_DEFAULT_SUBSTEP_S:g} to "
+                             f"{DEFAULT_SUBSTEP_S:g} s divides with {what} and log_interval "
+                             f"({self.log_interval} s) (or a substep that divides all three)")
+        # The model is frozen: the default is its own, set once here; ``model_fields_set``
+        # keeps substep out, so a check against a running host (CollisionInjection.for_scenario)
+        # decides it afresh.
+        self.__dict__["substep"] = substep
 
     def _highway_frequencies(self, context: dict) -> tuple[int, int]:
         """(simulation, policy) frequency in Hz of the environment: the running one's (the
@@ -538,8 +598,8 @@ class Scenario(_Section):
             own = "" if hw.simulation_frequency is not None else f" ({hw.env}'s own)"
             raise ValueError(
                 f"highway.simulation_frequency|{frequency}{own}|a frame (1 / frequency) of a "
-                f"whole number of substeps ({self.substep} s; at {frequency} Hz "
-                f"{self._fitting_substep(frame)} would do)")
+                f"whole number of substeps (substep = {self.substep}; at {frequency} Hz "
+                f"{self._fitting(frame)} would do, as would no substep)")
         if not _whole_or_zero(self.collision.time, frame):
             raise ValueError(f"collision.time|{self.collision.time}|a whole number of frames "
                              f"({frame:g} s)")
@@ -553,19 +613,22 @@ class Scenario(_Section):
                              f"{self.duration} s) a whole number of 1 / policy_frequency "
                              f"({1.0 / policy:g} s)")
 
-    def _fitting_substep(self, frame: float) -> str:
-        """A substep of at most 1 ms that divides the frame and the log interval."""
-        for n in range(1, 100_000):
-            if frame / n <= 0.001 and _whole(self.log_interval, frame / n):
-                return f"substep = {frame / n!r} (1/{round(n / frame)} s)"
-        return "a substep that divides it"
+    def _fitting(self, step: float) -> str:
+        """The default sub-step at a host step, for an error about a given one."""
+        substep = fitting_substep(step, self.log_interval, 1.0 / self.control.rate_hz)
+        if substep is None:
+            return "a substep that divides it"
+        per_second = round(1.0 / substep)
+        unit = per_second != 1000 and math.isclose(per_second * substep, 1.0, rel_tol=1e-12)
+        return f"substep = {substep!r}" + (f" (1/{per_second} s)" if unit else "")
 
     def _check_sumo(self, attached_step: float | None) -> None:
         """``attached_step``: the step length of the running simulation attached to."""
         if attached_step is not None:
             if not _whole(attached_step, self.substep):
                 raise ValueError(f"substep|{self.substep}|a step that divides the "
-                                 f"simulation's step length ({attached_step} s)")
+                                 f"simulation's step length ({attached_step} s): "
+                                 f"{self._fitting(attached_step)}, or no substep")
             return  # the impact's time is checked against the running simulation's clock
         if self.sumo is None:
             raise ValueError("sumo|missing|a [sumo] section with a config, or a network and "
@@ -573,7 +636,8 @@ class Scenario(_Section):
         step = self.sumo.step
         if not _whole(step, self.substep):
             raise ValueError(f"sumo.step_length|{step}|a whole number of substeps "
-                             f"({self.substep} s)")
+                             f"(substep = {self.substep}; {self._fitting(step)} would do, "
+                             "as would no substep)")
         events = self.collision if isinstance(self.collision, list) else [self.collision]
         seen = set()
         begin, end = self.sumo.begin, self.sumo.end_s
@@ -612,6 +676,35 @@ _MEMORY_SHARE = 0.5
 
 def _physical_memory() -> float:
     return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+
+
+def fitting_substep(step: float, *intervals: float) -> float | None:
+    """The longest sub-step of at most DEFAULT_SUBSTEP_S of which ``step`` and each of
+    ``intervals`` are whole numbers; None if none of at least MIN_DEFAULT_SUBSTEP_S is.
+
+    Exact: the sub-steps that divide them all are their greatest common divisor over whole
+    numbers, so the longest of at most 1 ms is that divisor over the least whole number that
+    brings it to 1 ms or less (0.1 s and 0.01 s: 0.01 s / 10, the float 0.001; 1/15 s and
+    0.01 s: 1/300 s / 4 = 1/1200 s)."""
+    common: Fraction | None = None
+    for value in (step, *intervals):
+        exact = _exact(value)
+        if not math.isclose(float(exact), value, rel_tol=1e-9, abs_tol=1e-12):
+            return None
+        common = exact if common is None else _common_divisor(common, exact)
+    substep = common / math.ceil(common / _exact(DEFAULT_SUBSTEP_S))
+    return float(substep) if substep >= _exact(MIN_DEFAULT_SUBSTEP_S) else None
+
+
+def _exact(value: float) -> Fraction:
+    """The fraction a step or interval stands for (0.1: 1/10, not the float's binary value)."""
+    return Fraction(value).limit_denominator(_STEP_DENOMINATOR)
+
+
+def _common_divisor(a: Fraction, b: Fraction) -> Fraction:
+    """The greatest d of which a and b are whole multiples."""
+    return Fraction(math.gcd(a.numerator * b.denominator, b.numerator * a.denominator),
+                    a.denominator * b.denominator)
 
 
 def _whole_or_zero(interval: float, step: float) -> bool:

@@ -131,3 +131,18 @@ def test_random_road_runs_with_noise_and_exits_2_naming_it_without(tmp_path):
     else:
         assert r.returncode == 0, r.stderr
         assert json.loads((tmp_path / "x" / "metrics.json").read_text())["status"] == "ok"
+
+
+def test_with_no_substep_the_run_says_the_one_that_fits_its_frame(tmp_path):
+    """highway_roundabout without its substep: roundabout-v0's 15 Hz frames take 1/1200 s."""
+    text = (SCENARIOS / "highway_roundabout.toml").read_text()
+    scenario = tmp_path / "roundabout.toml"
+    scenario.write_text("\n".join(line for line in text.splitlines()
+                                  if not line.startswith("substep")))
+    r = run_cli("check", scenario)
+    assert r.returncode == 0 and "4 s at 1/1200 s sub-steps" in r.stdout, r.stdout + r.stderr
+    r = run_cli("run", scenario, "-o", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["substep_s"] == 1 / 1200 and metrics["recovered"] is True
+    assert json.loads((tmp_path / "run" / "scenario.json").read_text())["substep"] == 1 / 1200

@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env
 import postcrash  # noqa: F401  (registers the environment)
 from postcrash.errors import InputError
 from postcrash.highway import CollisionInjection, making
-from postcrash.highway.injection import env_idle_action
+from postcrash.highway.injection import env_idle_action, injection
 
 SEED = 1
 # Seeds with a vehicle near the ego at the impact (roundabout-v0 has four others).
@@ -219,11 +219,40 @@ def test_bad_keywords_name_the_key(keywords, needle):
     assert "postcrash.highway.CollisionInjection" in str(e.value)
 
 
-def test_a_frame_that_is_not_a_whole_number_of_substeps_is_refused():
+def test_a_given_substep_that_does_not_divide_the_frame_is_refused_naming_both():
     base = gym.make("roundabout-v0")  # 15 Hz: 1/15 s is not a whole number of 1 ms
     with pytest.raises(InputError, match="simulation_frequency = 15") as e:
-        CollisionInjection(base, collision={"time": 1.0})
+        CollisionInjection(base, substep=0.001, collision={"time": 1.0})
+    assert "substep = 0.001;" in str(e.value)
     assert "1/1200 s" in str(e.value)
+
+
+@pytest.mark.parametrize("env_id", ["roundabout-v0", "racetrack-v0", "u-turn-v0",
+                                    "intersection-v0"])
+def test_with_no_substep_a_15_hz_environment_runs_at_one_that_fits(env_id):
+    """The default sub-step: the longest of at most 1 ms that divides the 1/15 s frame, the
+    0.01 s log interval and the 100 Hz control period: 1/1200 s; in the metrics."""
+    config, time, vy0, wz0, duration, _, metrics = CASES[env_id]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        base = gym.make(env_id, config=config)
+    assert base.unwrapped.config["simulation_frequency"] == 15
+    env = CollisionInjection(base, duration=duration, metrics=metrics,
+                             collision={"time": time, "vy0": vy0, "wz0": wz0},
+                             control={"kind": "feedback"})
+    run = episode(env, SEEDS.get(env_id, SEED))
+    recovery = run["info"]["recovery"]
+    assert run["truncated"] and recovery["status"] == "ok"
+    assert env.takeover.t == pytest.approx(duration)
+    substep = recovery["substep_s"]
+    assert substep == env.scenario.substep == 1.0 / 1200.0
+    assert substep <= 0.001 and round(1.0 / 15.0 / substep) * substep == pytest.approx(
+        1.0 / 15.0, rel=1e-12)
+
+
+def test_with_no_substep_a_10_hz_environment_keeps_1_ms_exactly():
+    env = gym.make("postcrash/CollisionRecovery-v0")
+    assert injection(env).scenario.substep == 0.001  # the float 0.001, bit for bit
 
 
 def test_on_the_ring_the_heading_error_is_taken_from_the_cornering_attitude(runs):
@@ -258,17 +287,17 @@ def refused_for_a_missing_package(env_id: str, error: InputError) -> str:
 @pytest.mark.parametrize("env_id", _registered())
 def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(env_id):
     """All of highway-env's environments, whatever its release registers: one ego, the
-    recovery runs to its end with finite metrics (parking's ego starts off the lanes:
-    left_road); several egos: refused; one that needs a package of its own that is not
-    installed (random-road-v0 without noise): refused, naming it."""
+    recovery runs to its end with finite metrics at the sub-step that fits the frame (parking's
+    ego starts off the lanes: left_road); several egos: refused; one that needs a package of
+    its own that is not installed (random-road-v0 without noise): refused, naming it."""
     try:
         base = making.make(env_id, "test")
     except InputError as e:
         refused_for_a_missing_package(env_id, e)
         return
     frequency = base.unwrapped.config["simulation_frequency"]
-    keywords = dict(duration=2.0, substep=1.0 / (60 * frequency), log_interval=1.0 / frequency,
-                    collision={"time": 1.0, "vy0": 1.0}, control={"kind": "feedback"})
+    keywords = dict(duration=2.0, collision={"time": 1.0, "vy0": 1.0},
+                    control={"kind": "feedback"})
     if len(base.unwrapped.controlled_vehicles) > 1 or "multi-agent" in env_id:
         with pytest.raises(ValueError, match="several controlled vehicles"):
             CollisionInjection(base, **keywords)
@@ -282,6 +311,10 @@ def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(en
     for key, value in recovery.items():
         if isinstance(value, float):
             assert math.isfinite(value), key
+    substep = recovery["substep_s"]
+    assert substep <= 0.001
+    assert round(1.0 / (frequency * substep)) * substep == pytest.approx(1.0 / frequency,
+                                                                         rel=1e-12)
 
 
 def test_random_road_runs_an_impact_to_its_end_where_noise_is_installed():
@@ -292,12 +325,13 @@ def test_random_road_runs_an_impact_to_its_end_where_noise_is_installed():
     except InputError as e:
         assert refused_for_a_missing_package("random-road-v0", e) == "noise"
         return
-    env = CollisionInjection(base, duration=2.0, substep=SUB_15HZ,
-                             collision={"time": 1.0, "vy0": 1.0}, control={"kind": "feedback"})
+    env = CollisionInjection(base, duration=2.0, collision={"time": 1.0, "vy0": 1.0},
+                             control={"kind": "feedback"})
     run = episode(env)
     recovery = run["info"]["recovery"]
     assert run["truncated"] and recovery["status"] == "ok", recovery["status"]
     assert env.takeover.t == pytest.approx(2.0)
+    assert recovery["substep_s"] == 1.0 / 1200.0  # 15 Hz
     assert math.isfinite(recovery["peak_lateral_deviation_m"])
 
 
@@ -313,7 +347,7 @@ def test_without_noise_random_road_is_refused_naming_it(monkeypatch):
     assert refused_for_a_missing_package("random-road-v0", e.value) == "noise"
     assert 'pip install "highway-env[random-road]"' in str(e.value)  # highway-env's own word
     if made is not None:
-        env = CollisionInjection(made, substep=SUB_15HZ, collision={"time": 1.0})
+        env = CollisionInjection(made, collision={"time": 1.0})
         with pytest.raises(InputError, match=r"random-road-v0: expected the package 'noise' "
                                              r"installed \(pip install noise\)") as e:
             env.reset(seed=1)

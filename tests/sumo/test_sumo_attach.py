@@ -261,3 +261,26 @@ def test_stepping_past_a_running_recovery_is_refused(libsumo_sim):
     with pytest.raises(RuntimeError, match="without a target time while a recovery runs"):
         libsumo_sim.simulationStep(4.0)
     recovery.close()
+
+
+@pytest.mark.parametrize(("step", "control", "substep"), [
+    (0.05, {"kind": "feedback"}, 0.001),  # 1 ms, the float 0.001 bit for bit, as before
+    (0.1, {"kind": "feedback", "rate_hz": 30.0}, 1 / 1200),  # 1 ms is not 1/30 s in whole
+])
+def test_with_no_substep_attach_takes_the_longest_that_fits_the_step(side_by_side, step,
+                                                                      control, substep):
+    import libsumo
+
+    command = small_command(side_by_side)
+    command[command.index("--step-length") + 1] = str(step)
+    libsumo.start(command)
+    try:
+        recovery = postcrash.sumo.attach(libsumo, "ego", 5.0, duration=2.0,
+                                         collision={"vy0": -1.0}, control=control)
+        assert recovery.scenario.substep == substep
+        step_until(libsumo, [recovery])
+    finally:
+        libsumo.close()
+    m = recovery.metrics()
+    assert m["substep_s"] == substep and m["status"] == "ok"
+    assert recovery.trajectory()["t"][-1] == pytest.approx(2.0)

@@ -97,7 +97,9 @@ _ENV_MAKING_KEYS = ("env", "seed", "config", *HIGHWAY_ENV_KEYS)
 class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     """``CollisionInjection(env, **scenario)``: the scenario file's keys as keywords, with the
     same names, defaults and validation (``duration=20.0`` of recovery after the impact,
-    ``substep``, ``log_interval``; sections as dicts: ``collision={"time": 5.0, "vy0": 2.0,
+    ``substep`` (default: the longest of at most 1 ms that divides the environment's frame,
+    the log interval and the control period: 1 ms at 5 or 10 Hz, 1/1200 s at 15 Hz),
+    ``log_interval``; sections as dicts: ``collision={"time": 5.0, "vy0": 2.0,
     "wz0": 0.1, "enabled": True}``, ``control={"kind": "feedback"}``, ``vehicle``, ``model``,
     ``metrics``, ``highway`` for the wrapper's options: action_mode, steer_limit_deg,
     force_limit_n, neighbour_radius, ego_speed, ego_clearance_m). Bad keywords raise
@@ -530,6 +532,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             **self.contacts.record(),
             "max_neighbour_decel_mps2": self.max_neighbour_decel_mps2,
             "speed_before_impact_mps": self.speed_before_impact,
+            "substep_s": self.scenario.substep,
         })
         if self.impact is not None:
             record["impact"] = self.impact.record()

@@ -368,6 +368,7 @@ class Recovery(StepListener):
             raise RuntimeError(f"{self.source}: the recovery of {self.vehicle!r} has not "
                                f"started: its impact is at {self.time:g} s")
         record = self.run.metrics(self.min_ttc_s)
+        record["substep_s"] = self.scenario.substep  # the scenario's, or the step's default
         if self.impact is not None:
             record["impact"] = self.impact.record()
         if self.striker is not None:
@@ -422,7 +423,9 @@ def attach(sim, ego: str, time: float, **scenario: Any) -> Recovery:
     ``simulationStep()`` calls.
 
     Every other scenario key is a keyword with the names, defaults and validation of a
-    scenario file: top-level keys as they are (``duration=20.0``), sections as dicts
+    scenario file: top-level keys as they are (``duration=20.0``; ``substep`` by default the
+    longest of at most 1 ms that divides the simulation's step, the log interval and the
+    control period: 1 ms at a step of whole milliseconds with their defaults), sections as dicts
     (``collision={"vy0": 2.0, "wz0": 0.1}``, ``control={"kind": "feedback"}``,
     ``vehicle={...}``, ``model={...}``, ``metrics={...}``, ``sumo={"cg_to_front": ...}``).
     Bad keywords raise ``postcrash.errors.InputError`` naming the key; an impact time in the
