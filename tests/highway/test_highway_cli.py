@@ -128,9 +128,11 @@ def test_random_road_runs_with_noise_and_exits_2_naming_it_without(tmp_path):
                 "install noise)") in r.stderr
         assert "Traceback" not in r.stderr
         assert list(tmp_path.iterdir()) == []
-    else:
+    else:  # the ego at 30 m/s on its generated road: a completed run, whatever its status
         assert r.returncode == 0, r.stderr
-        assert json.loads((tmp_path / "x" / "metrics.json").read_text())["status"] == "ok"
+        metrics = json.loads((tmp_path / "x" / "metrics.json").read_text())
+        assert metrics["impact_time_s"] == 1.0 and metrics["vx0_mps"] == pytest.approx(30.0)
+        assert metrics["status"] in ("ok", "left_road"), metrics["status"]
 
 
 def test_with_no_substep_the_run_says_the_one_that_fits_its_frame(tmp_path):

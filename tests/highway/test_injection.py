@@ -305,8 +305,11 @@ def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(en
     env = CollisionInjection(base, **keywords)
     run = episode(env)
     recovery = run["info"]["recovery"]
-    assert recovery["status"] in ("ok", "left_road"), recovery["status"]
-    assert recovery["status"] == "ok" or env_id.startswith("parking")
+    # random-road-v0's ego starts at rest: the kinematic model drives it (low_speed).
+    at_rest = recovery["vx0_mps"] < env.scenario.model.min_speed
+    assert recovery["status"] in ("ok", "left_road", "low_speed"), recovery["status"]
+    assert recovery["status"] == "ok" or env_id.startswith("parking") or (
+        at_rest and recovery["status"] == "low_speed")
     assert env.takeover.t == pytest.approx(2.0) or recovery["status"] == "left_road"
     for key, value in recovery.items():
         if isinstance(value, float):
@@ -319,7 +322,8 @@ def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(en
 
 def test_random_road_runs_an_impact_to_its_end_where_noise_is_installed():
     """highway-env's random-road-v0 generates its road with the optional package noise: with
-    it, an impact runs to the recovery's end; without it, postcrash refuses it naming noise."""
+    it, an impact runs to the recovery's end; without it, postcrash refuses it naming noise.
+    (Its ego starts at rest, a goal to reach ahead: the kinematic model drives it.)"""
     try:
         base = making.make("random-road-v0", "test")
     except InputError as e:
@@ -329,10 +333,13 @@ def test_random_road_runs_an_impact_to_its_end_where_noise_is_installed():
                              control={"kind": "feedback"})
     run = episode(env)
     recovery = run["info"]["recovery"]
-    assert run["truncated"] and recovery["status"] == "ok", recovery["status"]
+    assert run["truncated"] and not run["terminated"]
     assert env.takeover.t == pytest.approx(2.0)
+    assert recovery["vx0_mps"] == 0.0 and recovery["status"] == "low_speed"
     assert recovery["substep_s"] == 1.0 / 1200.0  # 15 Hz
-    assert math.isfinite(recovery["peak_lateral_deviation_m"])
+    for name, column in env.takeover.trajectory().items():
+        assert np.isfinite(column).all(), name
+    assert env.takeover.trajectory()["vy"][0] == pytest.approx(1.0)  # the impact's
 
 
 def test_without_noise_random_road_is_refused_naming_it(monkeypatch):
