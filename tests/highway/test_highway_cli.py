@@ -1,5 +1,6 @@
 """postcrash run and postcrash video on the highway-env scenarios, as a user runs them."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -101,3 +102,49 @@ def test_bad_highway_input_exits_2(tmp_path):
         r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "o", *args)
         assert r.returncode == 2 and needle in r.stderr, (sets, r.stderr)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+def test_an_unknown_environment_exits_2_naming_the_closest(tmp_path, command):
+    out = ["-o", tmp_path / "x"] if command == "run" else []
+    for name, names in [("nope-v0", ["'highway-fast-v0'", "'roundabout-v0'"]),
+                        ("roundabot-v0", ["the closest: 'roundabout-v0'"])]:
+        r = run_cli(command, SCENARIOS / "highway_case1.toml", *out, "--set",
+                    f"highway.env={name}")
+        assert r.returncode == 2, r.stderr
+        assert f"highway.env = '{name}': expected an environment registered" in r.stderr
+        assert all(n in r.stderr for n in names), r.stderr
+        assert "Traceback" not in r.stderr and "internal failure" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_random_road_runs_with_noise_and_exits_2_naming_it_without(tmp_path):
+    r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "x", "--set",
+                "highway.env=random-road-v0", "--set", "duration=2.0", "--set",
+                "collision.time=1.0", "--set", "collision.vy0=1.0")
+    if importlib.util.find_spec("noise") is None:
+        assert r.returncode == 2, r.stderr
+        assert ("highway.env = 'random-road-v0': expected the package 'noise' installed (pip "
+                "install noise)") in r.stderr
+        assert "Traceback" not in r.stderr
+        assert list(tmp_path.iterdir()) == []
+    else:  # the ego at 30 m/s on its generated road: a completed run, whatever its status
+        assert r.returncode == 0, r.stderr
+        metrics = json.loads((tmp_path / "x" / "metrics.json").read_text())
+        assert metrics["impact_time_s"] == 1.0 and metrics["vx0_mps"] == pytest.approx(30.0)
+        assert metrics["status"] in ("ok", "left_road"), metrics["status"]
+
+
+def test_with_no_substep_the_run_says_the_one_that_fits_its_frame(tmp_path):
+    """highway_roundabout without its substep: roundabout-v0's 15 Hz frames take 1/1200 s."""
+    text = (SCENARIOS / "highway_roundabout.toml").read_text()
+    scenario = tmp_path / "roundabout.toml"
+    scenario.write_text("\n".join(line for line in text.splitlines()
+                                  if not line.startswith("substep")))
+    r = run_cli("check", scenario)
+    assert r.returncode == 0 and "4 s at 1/1200 s sub-steps" in r.stdout, r.stdout + r.stderr
+    r = run_cli("run", scenario, "-o", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["substep_s"] == 1 / 1200 and metrics["recovered"] is True
+    assert json.loads((tmp_path / "run" / "scenario.json").read_text())["substep"] == 1 / 1200

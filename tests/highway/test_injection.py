@@ -2,7 +2,9 @@
 runs to the recovery's end, the traffic reacts, the feedback recovers on straight and curved
 roads, nothing changes before the impact, gymnasium's checker passes."""
 
+import importlib.util
 import math
+import sys
 import warnings
 
 import gymnasium as gym
@@ -12,8 +14,8 @@ from gymnasium.utils.env_checker import check_env
 
 import postcrash  # noqa: F401  (registers the environment)
 from postcrash.errors import InputError
-from postcrash.highway import CollisionInjection
-from postcrash.highway.injection import env_idle_action
+from postcrash.highway import CollisionInjection, making
+from postcrash.highway.injection import env_idle_action, injection
 
 SEED = 1
 # Seeds with a vehicle near the ego at the impact (roundabout-v0 has four others).
@@ -217,11 +219,40 @@ def test_bad_keywords_name_the_key(keywords, needle):
     assert "postcrash.highway.CollisionInjection" in str(e.value)
 
 
-def test_a_frame_that_is_not_a_whole_number_of_substeps_is_refused():
+def test_a_given_substep_that_does_not_divide_the_frame_is_refused_naming_both():
     base = gym.make("roundabout-v0")  # 15 Hz: 1/15 s is not a whole number of 1 ms
     with pytest.raises(InputError, match="simulation_frequency = 15") as e:
-        CollisionInjection(base, collision={"time": 1.0})
+        CollisionInjection(base, substep=0.001, collision={"time": 1.0})
+    assert "substep = 0.001;" in str(e.value)
     assert "1/1200 s" in str(e.value)
+
+
+@pytest.mark.parametrize("env_id", ["roundabout-v0", "racetrack-v0", "u-turn-v0",
+                                    "intersection-v0"])
+def test_with_no_substep_a_15_hz_environment_runs_at_one_that_fits(env_id):
+    """The default sub-step: the longest of at most 1 ms that divides the 1/15 s frame, the
+    0.01 s log interval and the 100 Hz control period: 1/1200 s; in the metrics."""
+    config, time, vy0, wz0, duration, _, metrics = CASES[env_id]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        base = gym.make(env_id, config=config)
+    assert base.unwrapped.config["simulation_frequency"] == 15
+    env = CollisionInjection(base, duration=duration, metrics=metrics,
+                             collision={"time": time, "vy0": vy0, "wz0": wz0},
+                             control={"kind": "feedback"})
+    run = episode(env, SEEDS.get(env_id, SEED))
+    recovery = run["info"]["recovery"]
+    assert run["truncated"] and recovery["status"] == "ok"
+    assert env.takeover.t == pytest.approx(duration)
+    substep = recovery["substep_s"]
+    assert substep == env.scenario.substep == 1.0 / 1200.0
+    assert substep <= 0.001 and round(1.0 / 15.0 / substep) * substep == pytest.approx(
+        1.0 / 15.0, rel=1e-12)
+
+
+def test_with_no_substep_a_10_hz_environment_keeps_1_ms_exactly():
+    env = gym.make("postcrash/CollisionRecovery-v0")
+    assert injection(env).scenario.substep == 0.001  # the float 0.001, bit for bit
 
 
 def test_on_the_ring_the_heading_error_is_taken_from_the_cornering_attitude(runs):
@@ -242,16 +273,31 @@ def _registered():
     return sorted(k for k, spec in gym.registry.items() if "highway_env" in str(spec.entry_point))
 
 
+def refused_for_a_missing_package(env_id: str, error: InputError) -> str:
+    """The package an InputError of ``making.make`` names as missing; checked to be one that
+    cannot be imported here."""
+    message = str(error)
+    assert message.startswith(f"test: highway.env = {env_id!r}: expected the package "), message
+    package = message.split("'")[3]
+    assert f"(pip install {package})" in message and f"{env_id} imports it" in message
+    assert importlib.util.find_spec(package) is None, package
+    return package
+
+
 @pytest.mark.parametrize("env_id", _registered())
 def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(env_id):
-    """All of highway-env 1.12's environments: one ego, the recovery runs to its end with
-    finite metrics (parking's ego starts off the lanes: left_road); several egos: refused."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        base = gym.make(env_id)
+    """All of highway-env's environments, whatever its release registers: one ego, the
+    recovery runs to its end with finite metrics at the sub-step that fits the frame (parking's
+    ego starts off the lanes: left_road); several egos: refused; one that needs a package of
+    its own that is not installed (random-road-v0 without noise): refused, naming it."""
+    try:
+        base = making.make(env_id, "test")
+    except InputError as e:
+        refused_for_a_missing_package(env_id, e)
+        return
     frequency = base.unwrapped.config["simulation_frequency"]
-    keywords = dict(duration=2.0, substep=1.0 / (60 * frequency), log_interval=1.0 / frequency,
-                    collision={"time": 1.0, "vy0": 1.0}, control={"kind": "feedback"})
+    keywords = dict(duration=2.0, collision={"time": 1.0, "vy0": 1.0},
+                    control={"kind": "feedback"})
     if len(base.unwrapped.controlled_vehicles) > 1 or "multi-agent" in env_id:
         with pytest.raises(ValueError, match="several controlled vehicles"):
             CollisionInjection(base, **keywords)
@@ -259,9 +305,57 @@ def test_every_registered_environment_runs_an_impact_to_its_end_or_is_refused(en
     env = CollisionInjection(base, **keywords)
     run = episode(env)
     recovery = run["info"]["recovery"]
-    assert recovery["status"] in ("ok", "left_road"), recovery["status"]
-    assert recovery["status"] == "ok" or env_id.startswith("parking")
+    # random-road-v0's ego starts at rest: the kinematic model drives it (low_speed).
+    at_rest = recovery["vx0_mps"] < env.scenario.model.min_speed
+    assert recovery["status"] in ("ok", "left_road", "low_speed"), recovery["status"]
+    assert recovery["status"] == "ok" or env_id.startswith("parking") or (
+        at_rest and recovery["status"] == "low_speed")
     assert env.takeover.t == pytest.approx(2.0) or recovery["status"] == "left_road"
     for key, value in recovery.items():
         if isinstance(value, float):
             assert math.isfinite(value), key
+    substep = recovery["substep_s"]
+    assert substep <= 0.001
+    assert round(1.0 / (frequency * substep)) * substep == pytest.approx(1.0 / frequency,
+                                                                         rel=1e-12)
+
+
+def test_random_road_runs_an_impact_to_its_end_where_noise_is_installed():
+    """highway-env's random-road-v0 generates its road with the optional package noise: with
+    it, an impact runs to the recovery's end; without it, postcrash refuses it naming noise.
+    (Its ego starts at rest, a goal to reach ahead: the kinematic model drives it.)"""
+    try:
+        base = making.make("random-road-v0", "test")
+    except InputError as e:
+        assert refused_for_a_missing_package("random-road-v0", e) == "noise"
+        return
+    env = CollisionInjection(base, duration=2.0, collision={"time": 1.0, "vy0": 1.0},
+                             control={"kind": "feedback"})
+    run = episode(env)
+    recovery = run["info"]["recovery"]
+    assert run["truncated"] and not run["terminated"]
+    assert env.takeover.t == pytest.approx(2.0)
+    assert recovery["vx0_mps"] == 0.0 and recovery["status"] == "low_speed"
+    assert recovery["substep_s"] == 1.0 / 1200.0  # 15 Hz
+    for name, column in env.takeover.trajectory().items():
+        assert np.isfinite(column).all(), name
+    assert env.takeover.trajectory()["vy"][0] == pytest.approx(1.0)  # the impact's
+
+
+def test_without_noise_random_road_is_refused_naming_it(monkeypatch):
+    """noise made unimportable (None in sys.modules): making the environment is refused with
+    InputError naming it, and so is the wrapper's reset of one made while it was there."""
+    made = None
+    if importlib.util.find_spec("noise") is not None:
+        made = gym.make("random-road-v0")
+    monkeypatch.setitem(sys.modules, "noise", None)
+    with pytest.raises(InputError) as e:
+        making.make("random-road-v0", "test")
+    assert refused_for_a_missing_package("random-road-v0", e.value) == "noise"
+    assert 'pip install "highway-env[random-road]"' in str(e.value)  # highway-env's own word
+    if made is not None:
+        env = CollisionInjection(made, collision={"time": 1.0})
+        with pytest.raises(InputError, match=r"random-road-v0: expected the package 'noise' "
+                                             r"installed \(pip install noise\)") as e:
+            env.reset(seed=1)
+        assert str(e.value).startswith("postcrash.highway.CollisionInjection: ")

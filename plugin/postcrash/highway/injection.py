@@ -47,6 +47,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import DependencyNotInstalled
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import (
     ContinuousAction,
@@ -62,6 +63,7 @@ from postcrash.control import ControlSpec, RecoveryLaw
 from postcrash.errors import InputError
 from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
+from postcrash.highway.making import missing_package_error
 from postcrash.highway.road import FastRoad
 from postcrash.path import ReferencePath
 from postcrash.scenario import (
@@ -95,7 +97,9 @@ _ENV_MAKING_KEYS = ("env", "seed", "config", *HIGHWAY_ENV_KEYS)
 class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     """``CollisionInjection(env, **scenario)``: the scenario file's keys as keywords, with the
     same names, defaults and validation (``duration=20.0`` of recovery after the impact,
-    ``substep``, ``log_interval``; sections as dicts: ``collision={"time": 5.0, "vy0": 2.0,
+    ``substep`` (default: the longest of at most 1 ms that divides the environment's frame,
+    the log interval and the control period: 1 ms at 5 or 10 Hz, 1/1200 s at 15 Hz),
+    ``log_interval``; sections as dicts: ``collision={"time": 5.0, "vy0": 2.0,
     "wz0": 0.1, "enabled": True}``, ``control={"kind": "feedback"}``, ``vehicle``, ``model``,
     ``metrics``, ``highway`` for the wrapper's options: action_mode, steer_limit_deg,
     force_limit_n, neighbour_radius, ego_speed, ego_clearance_m). Bad keywords raise
@@ -108,7 +112,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         highway = dict(scenario.get("highway") or {})
         for key in _ENV_MAKING_KEYS:
             if key in highway and key not in ("simulation_frequency", "policy_frequency"):
-                where = "env.reset(seed=...)" if key == "seed" else "gymnasium.make's config"
+                where = {"seed": "env.reset(seed=...)",
+                         "env": "the environment wrapped (gymnasium.make(id))"}.get(
+                             key, "gymnasium.make's config")
                 raise InputError(f"{SOURCE}: highway.{key}: makes the environment; expected "
                                  f"it in {where}, not in the wrapper's keywords")
         if scenario.get("backend", "highway") != "highway":
@@ -167,8 +173,17 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
     # --- the episode ------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
         base = _highway_env(self.env)
+        try:
+            obs, info = self.env.reset(seed=seed, options=options)
+        except (ImportError, DependencyNotInstalled) as e:
+            # An environment that imports an optional package of its own at reset
+            # (random-road-v0's road generator imports noise at every reset).
+            env_id = base.spec.id if base.spec is not None else type(base).__name__
+            refusal = missing_package_error(f"{self._source}: {env_id}", env_id, e)
+            if refusal is None:
+                raise
+            raise refusal from e
         if len(base.controlled_vehicles) != 1:
             raise ValueError(f"{SOURCE}: the environment has {len(base.controlled_vehicles)} "
                              "controlled vehicles; the wrapper takes over one ego")
@@ -517,6 +532,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             **self.contacts.record(),
             "max_neighbour_decel_mps2": self.max_neighbour_decel_mps2,
             "speed_before_impact_mps": self.speed_before_impact,
+            "substep_s": self.scenario.substep,
         })
         if self.impact is not None:
             record["impact"] = self.impact.record()
