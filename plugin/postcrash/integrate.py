@@ -182,7 +182,7 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
     rate_limited = p[MAX_STEER_RATE] < math.inf
     if k0 >= cs[NEXT_K]:
         update(kind, k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
-    d, f = inputs(kind, k0 * h, c, cs)
+    d, f = inputs(k0 * h, c, cs)
     if limited:
         d, f = _actuate(d, f, p)
         if rate_limited:
@@ -190,8 +190,8 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
     # Steps left until the next log row: a countdown, not a modulo each step.
     until_log = steps_per_log - k0 % steps_per_log
     for k in range(k0, k0 + n):
-        d_half, f_half = inputs(kind, (k + 0.5) * h, c, cs)
-        d_end, f_end = inputs(kind, (k + 1) * h, c, cs)
+        d_half, f_half = inputs((k + 0.5) * h, c, cs)
+        d_end, f_end = inputs((k + 1) * h, c, cs)
         if limited:
             d_half, f_half = _actuate(d_half, f_half, p)
             d_end, f_end = _actuate(d_end, f_end, p)
@@ -219,7 +219,7 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
         if k + 1 >= cs[NEXT_K]:
             # An update at the step's end, from the state there: the log shows its inputs.
             update(kind, k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
-            command, f_end = inputs(kind, (k + 1) * h, c, cs)
+            command, f_end = inputs((k + 1) * h, c, cs)
             if limited:
                 command, f_end = _actuate(command, f_end, p)
             if not rate_limited:
@@ -244,7 +244,7 @@ def _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, ro
     if k >= cs[NEXT_K]:
         update(kind, k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5], p,
                path)
-    d, f = inputs(kind, k * h, c, cs)
+    d, f = inputs(k * h, c, cs)
     d, f = _actuate(d, f, p)
     if p[MAX_STEER_RATE] < math.inf:
         d = cs[D_ACT]

@@ -1,9 +1,9 @@
 """The compiled seam between the RK4 kernel and the control kinds: the inputs at any time
 from a run's control record and state, and the update of a kind at its rate.
 
-Both take the kind as their first argument. A kind known when the kernel is compiled (a
-literal: ``integrate.kernel`` passes its own) compiles that kind's update alone; a kind read
-at run time compiles them all and picks one each call.
+``update`` takes the kind as its first argument: a kind known when the kernel is compiled (a
+literal: ``integrate.kernel`` passes its own) compiles that kind's update alone; a kind read at
+run time compiles them all and picks one each call.
 """
 
 from __future__ import annotations
@@ -17,16 +17,18 @@ from postcrash.track import curvature_at, project
 
 
 @njit(cache=True, inline="always")
-def inputs(kind, t, c, cs):
+def inputs(t, c, cs):
     """(steering in rad, tractive force in N) at time t between two updates.
 
     The paper's law is a function of time, evaluated at every RK4 stage (plus a held
     feedforward on a curved path); "external" holds the caller's inputs; the closed-loop kinds
     hold their force and ramp the steering at the rate of their last update. Called at every
     stage with the run's arrays, it is inlined into the kernel by numba (a call that LLVM
-    inlines would still count references to the arrays each time); it is small, and a literal
-    kind leaves LLVM one branch.
+    inlines would still count references to the arrays each time). It reads the kind from the
+    record, as a number: the same kind as a compile-time constant makes the kernel's loop 15 %
+    slower (scripts/bench_compare.py), and its three branches are small.
     """
+    kind = c[L.KIND]
     if kind == L.HEURISTIC or kind == L.NONE:
         d, f = heuristic.law(t, c)
         if cs[L.D_FF] != 0.0:
