@@ -157,21 +157,6 @@ def pacejka(alpha, fz, mu, f, p):
 
 
 @njit(cache=True, forceinline=True)
-def wrap(a):
-    """An angle in [-π, π)."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-
-
-@njit(cache=True, forceinline=True)
-def _brush_slip(alpha):
-    """Fiala's slip z = tan α, infinite (sliding) with α's sign where the patch moves backwards:
-    the sliding force then opposes the patch's lateral velocity, as tan α's sign would not."""
-    if abs(alpha) < 0.5 * math.pi:
-        return math.tan(alpha)
-    return math.copysign(math.inf, alpha)
-
-
-@njit(cache=True, forceinline=True)
 def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
     """Each axle's (Fx, Fy), the larger share of an axle's friction circle used, and whether
     an axle slides, for saturating tyres; static loads Fz = m·g·l_other/L. (The share is only
@@ -181,14 +166,17 @@ def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
     weight = p[M] * p[G]
     fzf, fzr = weight * lr / wheelbase, weight * lf / wheelbase
     mu = p[FRICTION]
-    # The slip angles of the contact patches' velocities, on both bodies: valid sideways and
-    # backwards (a spinning car, vx <= 0 included; DESIGN §3.5).
-    alpha_f = wrap(math.atan2(vy + lf * wz, vx) - d)
-    alpha_r = math.atan2(vy - lr * wz, vx)
+    if reference:
+        alpha_f = math.atan2(vy + lf * wz, vx) - d
+        alpha_r = math.atan2(vy - lr * wz, vx)
+    else:
+        inv_vx = 1.0 / vx
+        alpha_f = (vy + lf * wz) * inv_vx - d
+        alpha_r = (vy - lr * wz) * inv_vx
     if tyres == FIALA:
-        # The slip angle enters Fiala's brush as z = tan α (DESIGN §3.6); a patch moving
-        # backwards (|α| > 90°) slides, against its lateral velocity.
-        zf, zr = _brush_slip(alpha_f), _brush_slip(alpha_r)
+        # The 3DOF model's slip angle enters Fiala's brush as z = tan α (DESIGN §3.6).
+        zf = math.tan(alpha_f) if reference else alpha_f
+        zr = math.tan(alpha_r) if reference else alpha_r
         fxf, fyf, lim_f, sf = fiala(zf, 2.0 * p[C_AF], fzf, mu, f)
         fxr, fyr, lim_r, sr = fiala(zr, 2.0 * p[C_AR], fzr, mu, f)
     else:
@@ -205,21 +193,10 @@ def balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p):
     inv_m, inv_iz = 1.0 / m, 1.0 / p[IZ]
     sd, cd = sin_cos(d)
     rolling = 0.0 if reference else m * (p[MU0] + p[MU1] * vx * vx) * p[G]
-    dvx = ((fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * abs(vx)) * inv_m
-           + wz * vy)
+    dvx = (fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * vx) * inv_m + wz * vy
     dvy = (fxf * sd + fyf * cd + fyr - rolling * sd) * inv_m - wz * vx
     dwz = (lf * fyf * cd - lr * fyr + lf * fxf * sd - rolling * lf * sd) * inv_iz
     return dvx, dvy, dwz
-
-
-@njit(cache=True, forceinline=True)
-def moving(model, vx, vy, min_speed):
-    """Whether the dynamic model holds at (vx, vy) (DESIGN §3.5): the paper's linear tyres divide
-    by vx, so vx >= min_speed; the saturating ones take their slips with atan2, so the CG's
-    speed sqrt(vx² + vy²) >= min_speed, sideways and backwards too."""
-    if model < _BODIES:
-        return vx >= min_speed
-    return vx * vx + vy * vy >= min_speed * min_speed
 
 
 def _dynamic_any(model, vx, vy, wz, d, f, p):
