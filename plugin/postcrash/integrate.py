@@ -19,7 +19,16 @@ from numba import njit, prange
 from postcrash.control import layout as L
 from postcrash.control.kernel import inputs, update
 from postcrash.control.layout import D_ACT, NEXT_K
-from postcrash.models import MODEL_IDS, TYRE_IDS, dynamic, kinematic, model_id, planar, tyre_use
+from postcrash.models import (
+    MODEL_IDS,
+    TYRE_IDS,
+    dynamic,
+    kinematic,
+    model_id,
+    moving,
+    planar,
+    tyre_use,
+)
 from postcrash.vehicle import MAX_BRAKE, MAX_FORCE, MAX_STEER, MAX_STEER_RATE
 
 _MODEL_NUMBERS = {model_id(m, t) for m in MODEL_IDS for t in TYRE_IDS}
@@ -82,10 +91,12 @@ def _stage(kin, model, vx, vy, wz, sin_psi, cos_psi, d, f, p):
 
 
 @njit(cache=True, inline="always")
-def _rk4(kin, model, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end, f_end):
+def _rk4(kin, model, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end, f_end,
+         floor):
     """One classic RK4 step of length h, with the inputs at its start, middle and end.
 
-    Returns the new state and the least vx any stage saw.
+    Returns the new state and whether every stage stayed where the dynamic model holds at
+    ``floor`` (``models.moving``).
     """
     half = 0.5 * h
     s1, c1 = math.sin(psi), math.cos(psi)
@@ -109,8 +120,11 @@ def _rk4(kin, model, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end,
     nx = x + sixth * (u1 + 2.0 * u2 + 2.0 * u3 + u4)
     ny = y + sixth * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
     npsi = psi + sixth * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
-    least_vx = min(vx2, vx3, vx4, nvx)
-    return nvx, nvy, nwz, nx, ny, npsi, least_vx
+    # Every stage inside the dynamic model's domain, with a margin of half min_speed.
+    inside = (moving(model, vx2, vy + half * b1, floor)
+              and moving(model, vx3, vy + half * b2, floor)
+              and moving(model, vx4, vy + h * b3, floor) and moving(model, nvx, nvy, floor))
+    return nvx, nvy, nwz, nx, ny, npsi, inside
 
 
 @njit(cache=True, inline="always")
@@ -167,8 +181,10 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
     the caller between calls); the controller is updated at every step its rate falls on, from
     the state there, and reads its errors from ``path`` (a path table). The vehicle's actuator
     limits (in ``params``) bound whatever the controller commands.
-    A step starting below min_speed, or one whose stages would fall below half of it, is taken
-    by the kinematic model (DESIGN §3.5): no stage ever divides by a vanishing vx.
+    A step starting where the dynamic model does not hold (``models.moving``: vx below
+    min_speed on linear tyres, the CG's speed below it on saturating ones), or one whose stages
+    would leave it at half min_speed, is taken by the kinematic model (DESIGN §3.5): no stage
+    ever divides by a vanishing vx, and a car sliding sideways stays dynamic.
     A step whose velocities blow up ends the run there (the state stays the last sound one).
     Returns (next free row, first global step taken kinematically or -1, the step that
     diverged or -1).
@@ -176,7 +192,7 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
     p = _params(params)
     vx, vy, wz, x, y, psi = state[0], state[1], state[2], state[3], state[4], state[5]
     first_kinematic = diverged = -1
-    vx_floor = 0.5 * min_speed
+    floor = 0.5 * min_speed
     limited = (p[MAX_STEER] < math.inf or p[MAX_FORCE] < math.inf or p[MAX_BRAKE] < math.inf
                or p[MAX_STEER_RATE] < math.inf)
     rate_limited = p[MAX_STEER_RATE] < math.inf
@@ -198,19 +214,20 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
             if rate_limited:
                 d_half, d_end = _ramp(d, d_end, h, p)
         ok = False
-        if vx >= min_speed:
-            nvx, nvy, nwz, nx, ny, npsi, least_vx = _rk4(False, model, vx, vy, wz, x, y, psi, h,
-                                                         p, d, f, d_half, f_half, d_end, f_end)
+        if moving(model, vx, vy, min_speed):
+            nvx, nvy, nwz, nx, ny, npsi, inside = _rk4(False, model, vx, vy, wz, x, y, psi, h,
+                                                       p, d, f, d_half, f_half, d_end, f_end,
+                                                       floor)
             sound = (abs(nvx) < _BLOWUP_MPS and abs(nvy) < _BLOWUP_MPS
                      and abs(nwz) < _BLOWUP_RAD_S and math.isfinite(nx + ny + npsi))
-            if least_vx >= vx_floor and not sound:
+            if inside and not sound:
                 diverged = k
                 break
-            ok = least_vx >= vx_floor
+            ok = inside
         kin = not ok
         if kin:
-            nvx, nvy, nwz, nx, ny, npsi, least_vx = _rk4(True, model, vx, vy, wz, x, y, psi, h,
-                                                         p, d, f, d_half, f_half, d_end, f_end)
+            nvx, nvy, nwz, nx, ny, npsi, _ = _rk4(True, model, vx, vy, wz, x, y, psi, h, p, d, f,
+                                                  d_half, f_half, d_end, f_end, floor)
             _, nvy, nwz = kinematic(nvx, d_end, f_end, p)
             if first_kinematic < 0:
                 first_kinematic = k
@@ -248,7 +265,7 @@ def _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, ro
     d, f = _actuate(d, f, p)
     if p[MAX_STEER_RATE] < math.inf:
         d = cs[D_ACT]
-    kin = not state[0] >= min_speed
+    kin = not moving(model, state[0], state[1], min_speed)
     _log_row(out, row, k * h, model, state[0], state[1], state[2], state[3], state[4], state[5],
              d, f, p, kin)
 

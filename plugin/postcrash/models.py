@@ -40,6 +40,7 @@ MODEL_IDS = {"generalized": GENERALIZED, "reference_3dof": REFERENCE_3DOF}
 LINEAR, FIALA, PACEJKA = range(3)
 TYRE_IDS = {"linear": LINEAR, "fiala": FIALA, "pacejka": PACEJKA}
 _BODIES = len(MODEL_IDS)
+_BRAKE_FADE_MPS = 0.5  # m/s: below this wheel speed a brake fades in proportion (``braking``)
 
 
 def model_id(name: str, tyres: str = "linear") -> int:
@@ -157,46 +158,90 @@ def pacejka(alpha, fz, mu, f, p):
 
 
 @njit(cache=True, forceinline=True)
-def axle_forces(tyres, reference, vx, vy, wz, d, f, p):
+def brush_slip(v, u):
+    """Fiala's slip z = tan α of a contact patch moving at (u, v) in its wheel's frame: v / |u|.
+
+    A patch moving backwards grips as one moving forwards (the force opposes its lateral
+    velocity, nought when it rolls straight back), which tan(atan2(v, u)) beyond 90° would not;
+    a patch moving purely sideways slides (z infinite).
+    """
+    a = abs(u)
+    if a > 0.0:
+        return v / a
+    if v == 0.0:
+        return 0.0
+    return math.copysign(math.inf, v)
+
+
+@njit(cache=True, forceinline=True)
+def braking(f, u):
+    """The force f asked of a wheel moving at u along itself: a tractive force (f ≥ 0) as asked;
+    a brake (f < 0) opposes the wheel's motion, backwards too, fading in below 0.5 m/s so that
+    it never pushes a car that has come to rest (DESIGN §3.5)."""
+    if f >= 0.0 or u >= _BRAKE_FADE_MPS:
+        return f
+    return f * max(min(u / _BRAKE_FADE_MPS, 1.0), -1.0)
+
+
+@njit(cache=True, forceinline=True)
+def axle_forces(tyres, vx, vy, wz, sd, cd, f, p):
     """Each axle's (Fx, Fy), the larger share of an axle's friction circle used, and whether
-    an axle slides, for saturating tyres; static loads Fz = m·g·l_other/L. (The share is only
-    read for the log: the compiled stages drop it.)"""
+    an axle slides, for saturating tyres, at the steering angle's sine sd and cosine cd; static
+    loads Fz = m·g·l_other/L. (The share is only read for the log: the compiled stages drop it.)
+
+    The slips are those of the contact patches' velocities in their wheels' frames, on both body
+    models (DESIGN §3.5): valid sideways and backwards (a spinning car, vx ≤ 0 included), and
+    tan α = v_w/u_w with α = atan2(vy + lf·wz, vx) − d at the front wheel.
+    """
     lf, lr = p[LF], p[LR]
     wheelbase = lf + lr
     weight = p[M] * p[G]
     fzf, fzr = weight * lr / wheelbase, weight * lf / wheelbase
     mu = p[FRICTION]
-    if reference:
-        alpha_f = math.atan2(vy + lf * wz, vx) - d
-        alpha_r = math.atan2(vy - lr * wz, vx)
-    else:
-        inv_vx = 1.0 / vx
-        alpha_f = (vy + lf * wz) * inv_vx - d
-        alpha_r = (vy - lr * wz) * inv_vx
+    vf = vy + lf * wz
+    uf_w, vf_w = vx * cd + vf * sd, vf * cd - vx * sd  # the front patch in its wheel's frame
+    vr = vy - lr * wz
+    ff, fr = braking(f, uf_w), braking(f, vx)
     if tyres == FIALA:
-        # The 3DOF model's slip angle enters Fiala's brush as z = tan α (DESIGN §3.6).
-        zf = math.tan(alpha_f) if reference else alpha_f
-        zr = math.tan(alpha_r) if reference else alpha_r
-        fxf, fyf, lim_f, sf = fiala(zf, 2.0 * p[C_AF], fzf, mu, f)
-        fxr, fyr, lim_r, sr = fiala(zr, 2.0 * p[C_AR], fzr, mu, f)
+        fxf, fyf, lim_f, sf = fiala(brush_slip(vf_w, uf_w), 2.0 * p[C_AF], fzf, mu, ff)
+        fxr, fyr, lim_r, sr = fiala(brush_slip(vr, vx), 2.0 * p[C_AR], fzr, mu, fr)
     else:
-        fxf, fyf, lim_f, sf = pacejka(alpha_f, fzf, mu, f, p)
-        fxr, fyr, lim_r, sr = pacejka(alpha_r, fzr, mu, f, p)
+        fxf, fyf, lim_f, sf = pacejka(math.atan(brush_slip(vf_w, uf_w)), fzf, mu, ff, p)
+        fxr, fyr, lim_r, sr = pacejka(math.atan(brush_slip(vr, vx)), fzr, mu, fr, p)
     return fxf, fyf, fxr, fyr, lim_f, lim_r, sf or sr
 
 
 @njit(cache=True, forceinline=True)
-def balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p):
+def balance(reference, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p):
     """The single-track balance with axle forces (DESIGN §3.6): the generalized model's, with
-    its rolling resistance, or the 3DOF model's (§3.3), without."""
+    its rolling resistance, or the 3DOF model's (§3.3), without; the drag opposes the motion,
+    backwards too."""
     m, lf, lr = p[M], p[LF], p[LR]
     inv_m, inv_iz = 1.0 / m, 1.0 / p[IZ]
-    sd, cd = sin_cos(d)
     rolling = 0.0 if reference else m * (p[MU0] + p[MU1] * vx * vx) * p[G]
-    dvx = (fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * vx) * inv_m + wz * vy
+    dvx = ((fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - p[K_D] * vx * abs(vx)) * inv_m
+           + wz * vy)
     dvy = (fxf * sd + fyf * cd + fyr - rolling * sd) * inv_m - wz * vx
     dwz = (lf * fyf * cd - lr * fyr + lf * fxf * sd - rolling * lf * sd) * inv_iz
     return dvx, dvy, dwz
+
+
+@njit(cache=True, forceinline=True)
+def saturating(tyres, reference, vx, vy, wz, d, f, p):
+    """(vx', vy', wz') on saturating tyres."""
+    sd, cd = sin_cos(d)
+    fxf, fyf, fxr, fyr, _, _, _ = axle_forces(tyres, vx, vy, wz, sd, cd, f, p)
+    return balance(reference, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p)
+
+
+@njit(cache=True, forceinline=True)
+def moving(model, vx, vy, min_speed):
+    """Whether the dynamic model holds at (vx, vy) (DESIGN §3.5): the paper's linear tyres divide
+    by vx, so vx ≥ min_speed; the saturating ones take their slips from the patches'
+    velocities, so the CG's speed sqrt(vx² + vy²) ≥ min_speed, sideways and backwards too."""
+    if model < _BODIES:
+        return vx >= min_speed
+    return vx * vx + vy * vy >= min_speed * min_speed
 
 
 def _dynamic_any(model, vx, vy, wz, d, f, p):
@@ -204,16 +249,13 @@ def _dynamic_any(model, vx, vy, wz, d, f, p):
         return generalized(vx, vy, wz, d, f, p)
     if model == REFERENCE_3DOF:
         return reference_3dof(vx, vy, wz, d, f, p)
-    reference = model % _BODIES == REFERENCE_3DOF
-    fxf, fyf, fxr, fyr, _, _, _ = axle_forces(model // _BODIES, reference, vx, vy, wz, d, f, p)
-    return balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p)
+    return saturating(model // _BODIES, model % _BODIES == REFERENCE_3DOF, vx, vy, wz, d, f, p)
 
 
 def _tyre_use_any(model, vx, vy, wz, d, f, p):
     if model < _BODIES:
         return _linear_use(model == REFERENCE_3DOF, vx, vy, wz, d, f, p)
-    return _saturating_use(model // _BODIES, model % _BODIES == REFERENCE_3DOF,
-                           vx, vy, wz, d, f, p)
+    return _saturating_use(model // _BODIES, vx, vy, wz, d, f, p)
 
 
 _dynamic_compiled = njit(cache=True)(_dynamic_any)
@@ -251,9 +293,9 @@ def _linear_use(reference, vx, vy, wz, d, f, p):
 
 
 @njit(cache=True, forceinline=True)
-def _saturating_use(tyres, reference, vx, vy, wz, d, f, p):
-    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(tyres, reference, vx, vy, wz, d,
-                                                            f, p)
+def _saturating_use(tyres, vx, vy, wz, d, f, p):
+    sd, cd = sin_cos(d)
+    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(tyres, vx, vy, wz, sd, cd, f, p)
     use_f = math.hypot(fxf, fyf) / lim_f if lim_f > 0.0 else 1.0
     use_r = math.hypot(fxr, fyr) / lim_r if lim_r > 0.0 else 1.0
     return max(use_f, use_r), sliding
@@ -269,15 +311,11 @@ def _one_model(model: int, name: str):
         if model == REFERENCE_3DOF:
             return lambda model, vx, vy, wz, d, f, p: reference_3dof(vx, vy, wz, d, f, p)
 
-        def saturating(model, vx, vy, wz, d, f, p):
-            fxf, fyf, fxr, fyr, _, _, _ = axle_forces(tyres, reference, vx, vy, wz, d, f, p)
-            return balance(reference, vx, vy, wz, d, fxf, fyf, fxr, fyr, p)
-
-        return saturating
+        return lambda model, vx, vy, wz, d, f, p: saturating(tyres, reference, vx, vy, wz, d,
+                                                             f, p)
     if tyres == LINEAR:
         return lambda model, vx, vy, wz, d, f, p: _linear_use(reference, vx, vy, wz, d, f, p)
-    return lambda model, vx, vy, wz, d, f, p: _saturating_use(tyres, reference, vx, vy, wz, d,
-                                                              f, p)
+    return lambda model, vx, vy, wz, d, f, p: _saturating_use(tyres, vx, vy, wz, d, f, p)
 
 
 def _dynamic_for(model, vx, vy, wz, d, f, p):
