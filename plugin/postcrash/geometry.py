@@ -54,3 +54,37 @@ def gap(a: Polygon, b: Polygon) -> float:
             for px, py in poly:
                 best = min(best, _point_segment(px, py, other[i], other[(i + 1) % n]))
     return best
+
+
+def _outward(poly: Polygon, i: int) -> tuple[float, float]:
+    """The unit outward normal of edge i of a counter-clockwise polygon."""
+    (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % len(poly)]
+    nx, ny = y1 - y0, x0 - x1
+    norm = math.hypot(nx, ny)
+    return nx / norm, ny / norm
+
+
+def penetration(a: Polygon, b: Polygon) -> tuple[float, tuple[float, float],
+                                                  tuple[float, float]] | None:
+    """How two overlapping convex polygons (counter-clockwise) touch, or None if they do not
+    (DESIGN §3.9): (depth, contact point, normal).
+
+    The axis of least penetration among the faces of both: the face crossed, and the corner of
+    the other polygon deepest behind it. The depth is how far that corner is behind the face;
+    the contact point is halfway between the corner and the face; the normal is the face's,
+    directed from b towards a: the direction of the impulse on a.
+    """
+    best: tuple[float, tuple[float, float], tuple[float, float]] | None = None
+    for owner, other, sign in ((a, b, -1.0), (b, a, 1.0)):
+        for i in range(len(owner)):
+            mx, my = _outward(owner, i)
+            face = owner[i][0] * mx + owner[i][1] * my
+            # The other polygon's corner deepest behind this face.
+            cx, cy = min(other, key=lambda p: p[0] * mx + p[1] * my)
+            depth = face - (cx * mx + cy * my)
+            if depth <= 0.0:
+                return None  # a separating axis
+            if best is None or depth < best[0]:
+                point = (cx + 0.5 * depth * mx, cy + 0.5 * depth * my)
+                best = (depth, point, (sign * mx, sign * my))
+    return best

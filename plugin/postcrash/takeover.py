@@ -160,7 +160,15 @@ class Takeover:
 
     def advance(self, host_dt: float) -> EgoState:
         """Integrate one host step and return the state at its end."""
-        n = steps_in(host_dt, self._h, "the host step")
+        return self.advance_steps(steps_in(host_dt, self._h, "the host step"))
+
+    @property
+    def substep(self) -> float:
+        return self._h
+
+    def advance_steps(self, n: int) -> EgoState:
+        """Integrate n sub-steps and return the state at their end (``advance`` by steps:
+        the same kernel, so any split of a stretch gives the same states bit for bit)."""
         if self._diverged >= 0:
             self._k += n  # the run ended at the divergence: the vehicle stays where it was
             return self.state
@@ -176,6 +184,23 @@ class Takeover:
                                             self.vehicle, self._model, self._min_speed)
         self._k += n
         return self.state
+
+    def save(self) -> tuple:
+        """Everything ``advance`` changes, for ``restore``: a contact search goes back to the
+        start of a stretch it has integrated (DESIGN §3.9)."""
+        return (self._state.copy(), self._cstate.copy(), self._k, self._rows,
+                self._first_kinematic, self._diverged, self.message)
+
+    def restore(self, saved: tuple) -> None:
+        state, cstate, self._k, self._rows, self._first_kinematic, self._diverged, \
+            self.message = saved
+        self._state[:] = state
+        self._cstate[:] = cstate
+
+    def kick(self, vx: float, vy: float, wz: float) -> None:
+        """An impulse: the body velocities and the yaw rate jump to these (body frame); the
+        pose stays. The log's row at this instant, if it has one, keeps the state before."""
+        self._state[0], self._state[1], self._state[2] = vx, vy, wz
 
     def _grow_log(self, rows: int) -> None:
         if rows > len(self._log):

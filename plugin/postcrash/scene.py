@@ -1,0 +1,380 @@
+"""Every contact is an impact (DESIGN §3.9): the vehicles postcrash drives, and the host's
+around them, found in contact when it happens and resolved by impulse and momentum.
+
+A ``Scene`` advances every vehicle postcrash drives through one host step together, in the
+compiled kernel. Where two vehicles could touch within the step (their rectangles' gap less
+than they can close in it), it goes in checks of ``check_steps`` sub-steps; at the first check
+that finds a pair overlapping and approaching at their contact point it goes back to the
+check before and advances one sub-step at a time, so the contact is found within one sub-step
+of its moment. There the impulse of §3.7 (``impact.solve``) acts on both; a host's vehicle
+struck is taken over from that moment (``take_over``). The host's vehicles move on at their
+step's velocity between host steps (``HostBody.pose``).
+
+Host-agnostic: SUMO and highway-env give it their vehicles as ``HostBody`` and place what it
+drives after each step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from postcrash import impact
+from postcrash.geometry import Polygon, corners, gap, penetration
+from postcrash.injury import mais3_risk
+from postcrash.takeover import EgoState, Takeover
+
+CHECK_S = 0.01  # s between contact checks where a contact is possible: the search's bracket
+_MAX_ACCEL = 15.0  # m/s², more than tyres give: how far a vehicle's speed may change in a step
+_MARGIN_M = 0.05  # m added to what two vehicles can close in a step
+_MAX_ROUNDS = 8  # impulses at one instant until no pair in contact approaches
+# Impulses on a pair this close after its last are one impact: bodies in contact touch again
+# at every sub-step while they slide on each other or swing round.
+MERGE_S = 0.1
+
+
+@dataclass
+class HostBody:
+    """A vehicle the host drives, at the start of a host step: its CG, heading, world-frame
+    velocity and yaw rate, size and inertia. It moves on at this velocity in the step."""
+
+    vid: str
+    x: float
+    y: float
+    psi: float
+    vx: float  # m/s, world frame
+    vy: float
+    wz: float  # rad/s
+    length: float
+    width: float
+    mass: float
+    iz: float
+
+    def pose(self, s: float) -> tuple[float, float, float]:
+        return self.x + self.vx * s, self.y + self.vy * s, self.psi + self.wz * s
+
+    def motion(self, s: float) -> tuple[float, float, float]:
+        return self.vx, self.vy, self.wz
+
+
+@dataclass
+class Driven:
+    """A vehicle postcrash drives: its takeover and its body."""
+
+    vid: str
+    takeover: Takeover
+    length: float
+    width: float
+
+    @property
+    def mass(self) -> float:
+        return self.takeover.vehicle.m
+
+    @property
+    def iz(self) -> float:
+        return self.takeover.vehicle.iz
+
+    def pose(self, s: float = 0.0) -> tuple[float, float, float]:
+        st = self.takeover.state
+        return st.x, st.y, st.psi
+
+    def motion(self, s: float = 0.0) -> tuple[float, float, float]:
+        """World-frame velocity of the CG and yaw rate."""
+        st = self.takeover.state
+        c, sn = math.cos(st.psi), math.sin(st.psi)
+        return st.vx * c - st.vy * sn, st.vx * sn + st.vy * c, st.wz
+
+    def set_motion(self, vx: float, vy: float, wz: float) -> None:
+        psi = self.takeover.state.psi
+        c, s = math.cos(psi), math.sin(psi)
+        self.takeover.kick(vx * c + vy * s, -vx * s + vy * c, wz)
+
+
+Body = HostBody | Driven
+
+
+def _radius(b: Body) -> float:
+    return 0.5 * math.hypot(b.length, b.width)
+
+
+def _box(b: Body, s: float) -> Polygon:
+    x, y, psi = b.pose(s)
+    return corners(x, y, psi, b.length, b.width)
+
+
+def _speed_bound(b: Body, s: float) -> float:
+    """How fast any point of the body moves, at most."""
+    vx, vy, wz = b.motion(s)
+    return math.hypot(vx, vy) + abs(wz) * _radius(b)
+
+
+def _point_velocity(b: Body, s: float, px: float, py: float) -> tuple[float, float]:
+    x, y, _ = b.pose(s)
+    vx, vy, wz = b.motion(s)
+    return vx - wz * (py - y), vy + wz * (px - x)
+
+
+@dataclass(frozen=True)
+class Touch:
+    """Two bodies in contact: the depth, the contact point and the normal on ``a``."""
+
+    a: str
+    b: str
+    depth: float
+    point: tuple[float, float]
+    normal: tuple[float, float]
+    approach: float  # m/s, the closing speed along the normal (> 0: approaching)
+
+
+def touch(a: Body, b: Body, s: float) -> Touch | None:
+    """How a and b touch at s into the step, or None if they do not."""
+    found = penetration(_box(a, s), _box(b, s))
+    if found is None:
+        return None
+    depth, point, normal = found
+    ua, ub = _point_velocity(a, s, *point), _point_velocity(b, s, *point)
+    un = (ua[0] - ub[0]) * normal[0] + (ua[1] - ub[1]) * normal[1]
+    return Touch(a.vid, b.vid, depth, point, normal, -un)
+
+
+def _in_frame(b: Body, s: float, x0: float, y0: float, c: float, sn: float) -> impact.Body:
+    """The body as ``impact.solve`` takes it, in the frame at (x0, y0) rotated by (c, sn)."""
+    x, y, _ = b.pose(s)
+    vx, vy, wz = b.motion(s)
+    dx, dy = x - x0, y - y0
+    return impact.Body(b.mass, b.iz, c * dx + sn * dy, -sn * dx + c * dy, c * vx + sn * vy,
+                       -sn * vx + c * vy, wz)
+
+
+def _pdof(jx: float, jy: float, psi: float) -> float:
+    """SAE J224's PDOF of an impulse (jx, jy) in the world on a vehicle heading psi."""
+    c, s = math.cos(psi), math.sin(psi)
+    bx, by = c * jx + s * jy, -s * jx + c * jy
+    return (-math.degrees(math.atan2(-by, -bx))) % 360.0
+
+
+def resolve(a: Body, b: Body, s: float, where: Touch, restitution: float,
+            friction: float) -> tuple[impact.Impact, dict[str, object]]:
+    """§3.7's impulse between a and b at the contact ``where``, in a's body frame: the impact,
+    and its record with both bodies before and after in the world frame."""
+    ax, ay, apsi = a.pose(s)
+    c, sn = math.cos(apsi), math.sin(apsi)
+    px, py = where.point[0] - ax, where.point[1] - ay
+    nx, ny = where.normal
+    contact = impact.Contact(point=np.array([c * px + sn * py, -sn * px + c * py]),
+                             normal=np.array([c * nx + sn * ny, -sn * nx + c * ny]))
+    body_a, body_b = _in_frame(a, s, ax, ay, c, sn), _in_frame(b, s, ax, ay, c, sn)
+    imp = impact.solve(body_a, body_b, contact, restitution, friction)
+    jx, jy = c * imp.impulse[0] - sn * imp.impulse[1], sn * imp.impulse[0] + c * imp.impulse[1]
+    record: dict[str, object] = {
+        "vehicle_a": a.vid, "vehicle_b": b.vid,
+        "contact_x": where.point[0], "contact_y": where.point[1],
+        "normal_x": nx, "normal_y": ny, "depth_m": where.depth,
+        "closing_speed_mps": imp.approach_mps, "contact": imp.contact_kind,
+        "restitution": restitution, "contact_friction": friction,
+        "impulse_x": jx, "impulse_y": jy, "energy_loss_j": imp.energy_loss_j,
+    }
+    for name, body, after, sign in (("a", a, imp.ego, 1.0), ("b", b, imp.striker, -1.0)):
+        x, y, psi = body.pose(s)
+        vx, vy, wz = body.motion(s)
+        wvx, wvy = c * after.vx - sn * after.vy, sn * after.vx + c * after.vy
+        delta_v = math.hypot(jx, jy) / body.mass
+        pdof = _pdof(sign * jx, sign * jy, psi)
+        record.update({
+            f"{name}_mass_kg": body.mass, f"{name}_iz": body.iz,
+            f"{name}_x": x, f"{name}_y": y, f"{name}_psi": psi,
+            f"{name}_vx": vx, f"{name}_vy": vy, f"{name}_wz": wz,
+            f"{name}_vx_after": wvx, f"{name}_vy_after": wvy, f"{name}_wz_after": after.wz,
+            f"{name}_delta_v_mps": delta_v, f"{name}_pdof_deg": pdof,
+            f"{name}_mais3_risk": mais3_risk(delta_v, pdof),
+        })
+    return imp, record
+
+
+@dataclass
+class Scene:
+    """The vehicles postcrash drives in one host, and every impact between them and the host's
+    vehicles (``records``, in the order they happened)."""
+
+    restitution: float = 0.1
+    friction: float = 0.5
+    check_steps: int = 10
+    driven: dict[str, Driven] = field(default_factory=dict)
+    records: list[dict[str, object]] = field(default_factory=list)
+    impulses: int = 0
+    _open: dict[frozenset, dict[str, object]] = field(default_factory=dict)
+    max_depth_m: list[float] = field(default_factory=list)  # each host step's deepest overlap
+
+    def add(self, body: Driven) -> None:
+        self.driven[body.vid] = body
+
+    def remove(self, vid: str) -> None:
+        self.driven.pop(vid, None)
+
+    def step(self, now: float, n: int, hosts: Iterable[HostBody],
+             take_over: Callable[[HostBody, float, EgoState], Driven]) -> None:
+        """Advance every driven vehicle by n sub-steps from the host's time ``now``, resolving
+        every contact on the way; ``take_over(host body, time, state after its impact)`` gives
+        the driven vehicle a struck host's vehicle becomes."""
+        h = self._substep()
+        others = {b.vid: b for b in hosts if b.vid not in self.driven}
+        k = 0
+        while k < n:
+            pairs = self._candidates(others, k * h, (n - k) * h)
+            if not pairs:
+                self._advance(n - k)
+                k = n
+                break
+            m = min(self.check_steps, n - k)
+            saved = {vid: d.takeover.save() for vid, d in self.driven.items()}
+            self._advance(m)
+            if not self._touches(pairs, (k + m) * h):
+                k += m
+                continue
+            for vid, d in self.driven.items():
+                d.takeover.restore(saved[vid])
+            for j in range(1, m + 1):
+                self._advance(1)
+                if touches := self._touches(pairs, (k + j) * h):
+                    break
+            k += j
+            self._impacts(touches, others, k * h, now, take_over)
+        self.max_depth_m.append(self._deepest(others, n * h))
+
+    def _substep(self) -> float:
+        steps = {d.takeover.substep for d in self.driven.values()}
+        if len(steps) > 1:
+            raise ValueError(f"the vehicles postcrash drives have different sub-steps: {steps}")
+        return steps.pop() if steps else 1.0
+
+    def _advance(self, n: int) -> None:
+        for d in self.driven.values():
+            d.takeover.advance_steps(n)
+
+    def _bodies(self, others: dict[str, HostBody]) -> dict[str, Body]:
+        return {**others, **self.driven}
+
+    def _candidates(self, others: dict[str, HostBody], s: float,
+                    span: float) -> list[tuple[Body, Body]]:
+        """The pairs (a driven vehicle, another) that could touch within ``span`` seconds."""
+        pairs = []
+        driven = sorted(self.driven)
+        for i, vid in enumerate(driven):
+            a = self.driven[vid]
+            rest = [self.driven[v] for v in driven[i + 1:]] + [others[v] for v in sorted(others)]
+            for b in rest:
+                reach = ((_speed_bound(a, s) + _speed_bound(b, s)) * span
+                         + _MAX_ACCEL * span * span + _MARGIN_M)
+                ax, ay, _ = a.pose(s)
+                bx, by, _ = b.pose(s)
+                if math.hypot(ax - bx, ay - by) - _radius(a) - _radius(b) > reach:
+                    continue
+                if gap(_box(a, s), _box(b, s)) > reach:
+                    continue
+                pairs.append((a, b))
+        return pairs
+
+    def _touches(self, pairs: list[tuple[Body, Body]], s: float) -> list[Touch]:
+        """The pairs overlapping and approaching at their contact point at s."""
+        found = []
+        for a, b in pairs:
+            t = touch(a, b, s)
+            if t is not None and t.approach > 0.0:
+                found.append(t)
+        return found
+
+    def _impacts(self, touches: list[Touch], others: dict[str, HostBody], s: float,
+                 now: float, take_over: Callable[[HostBody, float, EgoState], Driven]) -> None:
+        """An impulse for each pair in contact and approaching, again until none approaches;
+        a host's vehicle struck is taken over."""
+        for _ in range(_MAX_ROUNDS):
+            if not touches:
+                return
+            for where in touches:
+                bodies = self._bodies(others)
+                a, b = bodies[where.a], bodies[where.b]
+                current = touch(a, b, s)  # an impulse before this one may have changed it
+                if current is None or current.approach <= 0.0:
+                    continue
+                _, record = resolve(a, b, s, current, self.restitution, self.friction)
+                self.impact(record, now + s)
+                for name, body in (("a", a), ("b", b)):
+                    vx, vy = record[f"{name}_vx_after"], record[f"{name}_vy_after"]
+                    wz = record[f"{name}_wz_after"]
+                    if isinstance(body, Driven):
+                        body.set_motion(vx, vy, wz)
+                    else:
+                        x, y, psi = body.pose(s)
+                        c, sn = math.cos(psi), math.sin(psi)
+                        state = EgoState(c * vx + sn * vy, -sn * vx + c * vy, wz, x, y, psi)
+                        self.add(take_over(body, now + s, state))
+                        del others[body.vid]
+            pairs = self._candidates(others, s, 0.0)
+            touches = self._touches(pairs, s)
+
+    def impact(self, record: dict[str, object], t: float, kind: str = "secondary") -> None:
+        """An impulse at time t (its ``resolve`` record): a new impact, or part of the pair's
+        last one if that was at most MERGE_S ago. An impact's record keeps its first impulse
+        (the states at its contact, and the velocities just after: ``check`` recomputes it)
+        and the totals of all its impulses: each vehicle's delta-V and PDOF from the summed
+        impulse, the injury risk from those, the energy lost."""
+        self.impulses += 1
+        pair = frozenset((record["vehicle_a"], record["vehicle_b"]))
+        last = self._open.get(pair)
+        if last is not None and t - last["end_s"] <= MERGE_S + 1e-9:
+            flip = 1.0 if last["vehicle_a"] == record["vehicle_a"] else -1.0
+            last["total_impulse_x"] += flip * record["impulse_x"]
+            last["total_impulse_y"] += flip * record["impulse_y"]
+            last["total_energy_loss_j"] += record["energy_loss_j"]
+            last["impulses"] += 1
+            last["end_s"] = t
+            _totals(last)
+            return
+        record.update({"time_s": t, "end_s": t, "impact": kind, "impulses": 1,
+                       "total_impulse_x": record["impulse_x"],
+                       "total_impulse_y": record["impulse_y"],
+                       "total_energy_loss_j": record["energy_loss_j"]})
+        _totals(record)
+        self.records.append(record)
+        self._open[pair] = record
+
+    def _deepest(self, others: dict[str, HostBody], s: float) -> float:
+        """The deepest overlap between a driven vehicle and any other at s."""
+        deepest = 0.0
+        for a, b in self._candidates(others, s, 0.0):
+            found = penetration(_box(a, s), _box(b, s))
+            if found is not None:
+                deepest = max(deepest, found[0])
+        return deepest
+
+
+def _totals(record: dict[str, object]) -> None:
+    """An impact's delta-V, PDOF and injury risk of each vehicle from its summed impulse."""
+    jx, jy = record["total_impulse_x"], record["total_impulse_y"]
+    for name, sign in (("a", 1.0), ("b", -1.0)):
+        delta_v = math.hypot(jx, jy) / record[f"{name}_mass_kg"]
+        pdof = _pdof(sign * jx, sign * jy, record[f"{name}_psi"])
+        record[f"{name}_delta_v_mps"] = delta_v
+        record[f"{name}_pdof_deg"] = pdof
+        record[f"{name}_mais3_risk"] = mais3_risk(delta_v, pdof)
+
+
+def check(record: dict[str, object]) -> float:
+    """How far a record is from ``impact.solve`` on the two states it gives (the largest
+    difference of a velocity after the impact, m/s or rad/s): a property over a batch."""
+    bodies = []
+    for name in ("a", "b"):
+        g = record.get
+        bodies.append(HostBody(str(g(f"vehicle_{name}")), g(f"{name}_x"), g(f"{name}_y"),
+                               g(f"{name}_psi"), g(f"{name}_vx"), g(f"{name}_vy"),
+                               g(f"{name}_wz"), 1.0, 1.0, g(f"{name}_mass_kg"), g(f"{name}_iz")))
+    where = Touch(bodies[0].vid, bodies[1].vid, record["depth_m"],
+                  (record["contact_x"], record["contact_y"]),
+                  (record["normal_x"], record["normal_y"]), record["closing_speed_mps"])
+    _, again = resolve(bodies[0], bodies[1], 0.0, where, record["restitution"],
+                       record["contact_friction"])
+    keys = [f"{n}_{v}_after" for n in ("a", "b") for v in ("vx", "vy", "wz")]
+    return max(abs(again[k] - record[k]) for k in keys)
