@@ -84,7 +84,7 @@ def test_every_impact_conserves_momentum_gains_no_energy_and_is_solve_on_its_sta
             after = ma * r[f"a_{axis}_after"] + mb * r[f"b_{axis}_after"]
             assert after == pytest.approx(before, rel=1e-9, abs=1e-9 * (ma + mb))
 
-        def angular(which):
+        def angular(which, r=r):
             suffix = "_after" if which else ""
             total = 0.0
             for n in ("a", "b"):
