@@ -58,7 +58,7 @@ def test_penetration_finds_the_corner_and_the_face_of_least_penetration():
 def test_a_crossing_course_is_found_in_contact_within_10_ms_of_its_analytic_moment():
     # A eastwards at 20 m/s; B northwards at 10 m/s, its front reaching A's right face
     # (y = -0.9) at t = 1 s, where A's body spans x in [17.75, 22.25] and B's [19.1, 20.9].
-    scene = Scene()
+    scene = Scene(substep=H)
     scene.add(driven("a", 0.0, 0.0, 0.0, 20.0))
     scene.add(driven("b", 20.0, -13.15, 0.5 * math.pi, 10.0))
     run(scene, 15)
@@ -71,7 +71,7 @@ def test_a_crossing_course_is_found_in_contact_within_10_ms_of_its_analytic_mome
 
 
 def test_every_impact_conserves_momentum_gains_no_energy_and_is_solve_on_its_states():
-    scene = Scene(restitution=0.2, friction=0.6)
+    scene = Scene(restitution=0.2, friction=0.6, substep=H)
     scene.add(driven("a", 0.0, 0.0, 0.0, 25.0))
     scene.add(driven("b", 20.0, -13.15, math.radians(70.0), 12.0))
     scene.add(driven("c", 40.0, 1.0, math.pi, 8.0))
@@ -102,7 +102,7 @@ def test_every_impact_conserves_momentum_gains_no_energy_and_is_solve_on_its_sta
 def test_a_struck_host_vehicle_is_taken_over_at_its_contact():
     # A host car standing in the lane ahead of a driven car at 15 m/s: contact at
     # (10 - 4.5) / 15 s, then the host's car is postcrash's.
-    scene = Scene()
+    scene = Scene(substep=H)
     scene.add(driven("ego", 0.0, 0.0, 0.0, 15.0))
     standing = HostBody("car", 10.0, 0.0, 0.0, 0.0, 0.0, 0.0, L_CAR, W_CAR, 1500.0, 2900.0)
     made = []
@@ -118,7 +118,7 @@ def test_a_struck_host_vehicle_is_taken_over_at_its_contact():
 
 def test_no_contact_possible_goes_in_whole_steps_bit_for_bit():
     alone, split = driven("a", 0.0, 0.0, 0.0, 20.0), driven("a", 0.0, 0.0, 0.0, 20.0)
-    scene = Scene()
+    scene = Scene(substep=H)
     scene.add(alone)
     run(scene, 5)
     for _ in range(50):

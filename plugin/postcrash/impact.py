@@ -59,13 +59,26 @@ def contact(face: str, offset_m: float, length: float, width: float) -> Contact:
     raise ValueError(f"face {face!r}: expected one of {', '.join(FACES)}")
 
 
+def leading_offset(where: Contact, width: float, heading_deg: float) -> float:
+    """Where along its front bumper the striker touches first (+ left of its centre): at an
+    oblique impact the corner nearest A's face, head-on to it the bumper's centre. (The
+    bumper's centre at P would put an oblique striker's corner inside A: at 20° to A's side,
+    0.85 m of a 1.8 m wide car.)"""
+    h = math.radians(heading_deg)
+    towards = -math.sin(h) * where.normal[0] + math.cos(h) * where.normal[1]
+    return 0.0 if abs(towards) < 1e-9 else math.copysign(0.5 * width, towards)
+
+
 def striker_body(where: Contact, mass: float, iz: float, length: float, speed: float,
-                 heading_deg: float, wz: float) -> Body:
-    """The striker with its front-bumper centre at P, moving at ``speed`` in the direction
-    ``heading_deg`` (CCW from A's forward axis)."""
+                 heading_deg: float, wz: float, width: float = 0.0) -> Body:
+    """The striker touching A at P with the point of its front bumper that reaches A first
+    (``leading_offset``; with no width, the bumper's centre), moving at ``speed`` in the
+    direction ``heading_deg`` (CCW from A's forward axis)."""
     h = math.radians(heading_deg)
     direction = np.array([math.cos(h), math.sin(h)])
-    cg = where.point - 0.5 * length * direction
+    side = np.array([-direction[1], direction[0]])
+    cg = (where.point - 0.5 * length * direction
+          - leading_offset(where, width, heading_deg) * side)
     return Body(mass, iz, float(cg[0]), float(cg[1]), speed * direction[0],
                 speed * direction[1], wz)
 

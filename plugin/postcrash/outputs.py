@@ -45,3 +45,12 @@ def write_table(path: Path, columns: dict[str, np.ndarray]) -> None:
         if not np.all(np.isfinite(values)):
             raise ValueError(f"column {name!r} of {path.name} holds a non-finite value")
     pq.write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), path)
+
+
+def write_records(path: Path, records: list[dict[str, object]]) -> None:
+    """One row a record (the same keys in each); numbers must be finite."""
+    for record in records:
+        for key, value in record.items():
+            if isinstance(value, float) and not np.isfinite(value):
+                raise ValueError(f"{key!r} of {path.name} holds a non-finite value")
+    pq.write_table(pa.Table.from_pylist(records), path)

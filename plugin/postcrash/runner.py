@@ -11,7 +11,7 @@ import numpy as np
 
 from postcrash.control import ControlSpec
 from postcrash.impact import Impact
-from postcrash.outputs import output_dir, write_json, write_table
+from postcrash.outputs import output_dir, write_json, write_records, write_table
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, model_impact
 from postcrash.takeover import EgoState, Takeover, resolve
@@ -31,6 +31,9 @@ class RunResult:
     trajectories: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     # The controller as run ("tuned" resolved to the law it found), when there is one run.
     control: ControlSpec | None = None
+    # Every impact, the first included (DESIGN §3.9): the rows of collisions.parquet; None
+    # where contacts are not resolved.
+    collisions: list[dict[str, object]] | None = None
 
 
 def _event(scenario: Scenario) -> CollisionSection:
@@ -136,7 +139,12 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
     metrics = dict(events[0])
     if len(events) > 1:
         metrics["events"] = events
-    result = RunResult(scenario, metrics, trajectories[recoveries[0].vehicle], trajectories)
+    for r in recoveries:
+        trajectories.update({run.vid: run.trajectory() for run in r.struck.values()})
+    collisions = [c for r in recoveries for c in r.collisions()] \
+        if scenario.contacts.enabled else None
+    result = RunResult(scenario, metrics, trajectories[recoveries[0].vehicle], trajectories,
+                       collisions=collisions)
     from postcrash.plots import plot_sumo_run
 
     plot_sumo_run(folder / "fcd.parquet", [r.run for r in recoveries], folder / "run.png",
@@ -169,6 +177,8 @@ def write_run(result: RunResult, folder: Path) -> None:
         write_table(folder / "trajectory.parquet", result.trajectory)
     for vid, trajectory in list(result.trajectories.items())[1:]:
         write_table(folder / f"trajectory_{vid}.parquet", trajectory)
+    if result.collisions is not None:
+        write_records(folder / "collisions.parquet", result.collisions)
     sc = result.scenario
     write_json(folder / "scenario.json", {
         **sc.model_dump(mode="json"),

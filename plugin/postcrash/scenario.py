@@ -346,7 +346,8 @@ class StrikerSection(_Section):
         width = self.width or width or self.DEFAULT_WIDTH
         iz = self.iz or mass * (length**2 + width**2) / 12.0
         speed = self.speed if self.speed is not None else speed
-        return impact.striker_body(where, mass, iz, length, speed, self.heading_deg, self.wz)
+        return impact.striker_body(where, mass, iz, length, speed, self.heading_deg, self.wz,
+                                   width)
 
     def strike(self, ego: impact.Body, ego_length: float, ego_width: float,
                **host: float | None) -> impact.Impact:
@@ -354,6 +355,19 @@ class StrikerSection(_Section):
         where = impact.contact(self.face, self.offset_m, ego_length, ego_width)
         return impact.solve(ego, self.body(where, **host), where, self.restitution,
                             self.contact_friction)
+
+
+class ContactsSection(_Section):
+    """Every contact after the first impact (DESIGN §3.9): found when it happens, resolved by
+    impulse and momentum (§3.7's rules), a host's vehicle struck taken over and driven under
+    ``control``."""
+
+    enabled: bool = True  # false: later contacts are only counted (the vehicles pass through)
+    restitution: Annotated[float, Field(ge=0, le=1)] = 0.1  # e along the contact's normal
+    friction: NonNegative = 0.5  # μc between the bodies
+    # What drives a vehicle struck: the multi-collision brake, or "none" for a disabled car
+    # rolling out.
+    control: ControlSection = ControlSection(kind="brake")
 
 
 class CollisionSection(_Section):
@@ -448,6 +462,7 @@ class Scenario(_Section):
     collision: CollisionSection | list[CollisionSection] = CollisionSection()
     control: ControlSection = ControlSection(preset="paper-case1-generalized")
     metrics: MetricsSection = MetricsSection()
+    contacts: ContactsSection = ContactsSection()
     sumo: SumoSection | None = None
     highway: HighwaySection | None = None
 

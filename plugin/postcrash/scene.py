@@ -33,7 +33,7 @@ _MARGIN_M = 0.05  # m added to what two vehicles can close in a step
 _MAX_ROUNDS = 8  # impulses at one instant until no pair in contact approaches
 # Impulses on a pair this close after its last are one impact: bodies in contact touch again
 # at every sub-step while they slide on each other or swing round.
-MERGE_S = 0.1
+MERGE_S = 0.5
 
 
 @dataclass
@@ -202,11 +202,14 @@ class Scene:
     restitution: float = 0.1
     friction: float = 0.5
     check_steps: int = 10
+    substep: float = 1e-3  # s, the sub-step of every vehicle postcrash drives
     driven: dict[str, Driven] = field(default_factory=dict)
     records: list[dict[str, object]] = field(default_factory=list)
     impulses: int = 0
     _open: dict[frozenset, dict[str, object]] = field(default_factory=dict)
+    _watched: set[str] = field(default_factory=set)
     max_depth_m: list[float] = field(default_factory=list)  # each host step's deepest overlap
+    deepest_pair: tuple | None = None
 
     def add(self, body: Driven) -> None:
         self.driven[body.vid] = body
@@ -215,15 +218,20 @@ class Scene:
         self.driven.pop(vid, None)
 
     def step(self, now: float, n: int, hosts: Iterable[HostBody],
-             take_over: Callable[[HostBody, float, EgoState], Driven]) -> None:
+             take_over: Callable[[HostBody, float, EgoState], Driven],
+             watched: Iterable[HostBody] = ()) -> None:
         """Advance every driven vehicle by n sub-steps from the host's time ``now``, resolving
         every contact on the way; ``take_over(host body, time, state after its impact)`` gives
-        the driven vehicle a struck host's vehicle becomes."""
+        the driven vehicle a struck host's vehicle becomes. ``watched`` are host bodies
+        checked against the host's others too (wrecks at rest: struck, they are taken over)."""
         h = self._substep()
-        others = {b.vid: b for b in hosts if b.vid not in self.driven}
+        self._watched = {b.vid for b in watched}
+        others = {b.vid: b for b in [*watched, *hosts] if b.vid not in self.driven}
+        # The pairs that could touch before the step ends: what can touch later can touch
+        # sooner too, so they hold until an impulse changes a vehicle's motion.
+        pairs = self._candidates(others, 0.0, n * h)
         k = 0
         while k < n:
-            pairs = self._candidates(others, k * h, (n - k) * h)
             if not pairs:
                 self._advance(n - k)
                 k = n
@@ -241,38 +249,45 @@ class Scene:
                 if touches := self._touches(pairs, (k + j) * h):
                     break
             k += j
-            self._impacts(touches, others, k * h, now, take_over)
-        self.max_depth_m.append(self._deepest(others, n * h))
+            changed = self._impacts(touches, pairs, others, k * h, now, take_over)
+            pairs = [(a, b) for a, b in pairs if a.vid not in changed and b.vid not in changed]
+            pairs += self._candidates(others, k * h, (n - k) * h, changed)
+        self.max_depth_m.append(self._deepest(pairs, n * h))
 
     def _substep(self) -> float:
-        steps = {d.takeover.substep for d in self.driven.values()}
-        if len(steps) > 1:
-            raise ValueError(f"the vehicles postcrash drives have different sub-steps: {steps}")
-        return steps.pop() if steps else 1.0
+        steps = {d.takeover.substep for d in self.driven.values()} - {self.substep}
+        if steps:
+            raise ValueError(f"a vehicle postcrash drives has a sub-step of {steps.pop()} s, "
+                             f"not the scene's {self.substep} s")
+        return self.substep
 
     def _advance(self, n: int) -> None:
         for d in self.driven.values():
             d.takeover.advance_steps(n)
 
-    def _bodies(self, others: dict[str, HostBody]) -> dict[str, Body]:
-        return {**others, **self.driven}
-
-    def _candidates(self, others: dict[str, HostBody], s: float,
-                    span: float) -> list[tuple[Body, Body]]:
-        """The pairs (a driven vehicle, another) that could touch within ``span`` seconds."""
+    def _candidates(self, others: dict[str, HostBody], s: float, span: float,
+                    only: set[str] | None = None) -> list[tuple[Body, Body]]:
+        """The pairs (a driven vehicle, another) that could touch within ``span`` seconds
+        (those with a vehicle in ``only``, if given)."""
+        watched = self._watched
+        driven = [self.driven[v] for v in sorted(self.driven)] + [
+            others[v] for v in sorted(watched) if v in others]
+        bodies = driven + [others[v] for v in sorted(others) if v not in watched]
+        reach = {}
+        for b in bodies:
+            x, y, _ = b.pose(s)
+            reach[b.vid] = (x, y, _radius(b), _speed_bound(b, s))
         pairs = []
-        driven = sorted(self.driven)
-        for i, vid in enumerate(driven):
-            a = self.driven[vid]
-            rest = [self.driven[v] for v in driven[i + 1:]] + [others[v] for v in sorted(others)]
-            for b in rest:
-                reach = ((_speed_bound(a, s) + _speed_bound(b, s)) * span
-                         + _MAX_ACCEL * span * span + _MARGIN_M)
-                ax, ay, _ = a.pose(s)
-                bx, by, _ = b.pose(s)
-                if math.hypot(ax - bx, ay - by) - _radius(a) - _radius(b) > reach:
+        for i, a in enumerate(driven):
+            ax, ay, ar, av = reach[a.vid]
+            for b in bodies[i + 1:]:
+                if only is not None and a.vid not in only and b.vid not in only:
                     continue
-                if gap(_box(a, s), _box(b, s)) > reach:
+                bx, by, br, bv = reach[b.vid]
+                close = (av + bv) * span + _MAX_ACCEL * span * span + _MARGIN_M
+                if math.hypot(ax - bx, ay - by) - ar - br > close:
+                    continue
+                if gap(_box(a, s), _box(b, s)) > close:
                     continue
                 pairs.append((a, b))
         return pairs
@@ -286,16 +301,19 @@ class Scene:
                 found.append(t)
         return found
 
-    def _impacts(self, touches: list[Touch], others: dict[str, HostBody], s: float,
-                 now: float, take_over: Callable[[HostBody, float, EgoState], Driven]) -> None:
-        """An impulse for each pair in contact and approaching, again until none approaches;
-        a host's vehicle struck is taken over."""
+    def _impacts(self, touches: list[Touch], pairs: list[tuple[Body, Body]],
+                 others: dict[str, HostBody], s: float, now: float,
+                 take_over: Callable[[HostBody, float, EgoState], Driven]) -> set[str]:
+        """An impulse for each pair in contact and approaching, again until none approaches
+        (Gauss-Seidel over the pairs); a host's vehicle struck is taken over. Returns the
+        vehicles whose motion changed."""
+        changed: set[str] = set()
         for _ in range(_MAX_ROUNDS):
             if not touches:
-                return
+                break
             for where in touches:
-                bodies = self._bodies(others)
-                a, b = bodies[where.a], bodies[where.b]
+                a = self.driven.get(where.a) or others[where.a]
+                b = self.driven.get(where.b) or others[where.b]
                 current = touch(a, b, s)  # an impulse before this one may have changed it
                 if current is None or current.approach <= 0.0:
                     continue
@@ -304,6 +322,7 @@ class Scene:
                 for name, body in (("a", a), ("b", b)):
                     vx, vy = record[f"{name}_vx_after"], record[f"{name}_vy_after"]
                     wz = record[f"{name}_wz_after"]
+                    changed.add(body.vid)
                     if isinstance(body, Driven):
                         body.set_motion(vx, vy, wz)
                     else:
@@ -312,8 +331,22 @@ class Scene:
                         state = EgoState(c * vx + sn * vy, -sn * vx + c * vy, wz, x, y, psi)
                         self.add(take_over(body, now + s, state))
                         del others[body.vid]
-            pairs = self._candidates(others, s, 0.0)
-            touches = self._touches(pairs, s)
+            # Again for the pairs of the vehicles just struck: one impulse can drive a body
+            # into another it touches.
+            near = [(self.driven.get(a.vid) or others[a.vid], self.driven.get(b.vid) or
+                     others[b.vid]) for a, b in pairs if a.vid in changed or b.vid in changed]
+            touches = self._touches(near, s)
+        return changed
+
+    def _deepest(self, pairs: list[tuple[Body, Body]], s: float) -> float:
+        """The deepest overlap between a driven vehicle and any other at s."""
+        deepest = 0.0
+        for a, b in pairs:
+            found = penetration(_box(a, s), _box(b, s))
+            if found is not None and found[0] > deepest:
+                deepest = found[0]
+                self.deepest_pair = (a.vid, b.vid, isinstance(b, HostBody))
+        return deepest
 
     def impact(self, record: dict[str, object], t: float, kind: str = "secondary") -> None:
         """An impulse at time t (its ``resolve`` record): a new impact, or part of the pair's
@@ -340,15 +373,6 @@ class Scene:
         _totals(record)
         self.records.append(record)
         self._open[pair] = record
-
-    def _deepest(self, others: dict[str, HostBody], s: float) -> float:
-        """The deepest overlap between a driven vehicle and any other at s."""
-        deepest = 0.0
-        for a, b in self._candidates(others, s, 0.0):
-            found = penetration(_box(a, s), _box(b, s))
-            if found is not None:
-                deepest = max(deepest, found[0])
-        return deepest
 
 
 def _totals(record: dict[str, object]) -> None:

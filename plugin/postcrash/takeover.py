@@ -146,7 +146,7 @@ class Takeover:
 
     @property
     def state(self) -> EgoState:
-        return EgoState(*(float(v) for v in self._state))
+        return EgoState(*self._state.tolist())
 
     def set_input(self, steer_rad: float, extra_force_n: float) -> None:
         """The inputs for the next host steps of an "external" law: steering, and tractive
@@ -165,6 +165,10 @@ class Takeover:
     @property
     def substep(self) -> float:
         return self._h
+
+    @property
+    def thresholds(self) -> Thresholds:
+        return self._thresholds
 
     def advance_steps(self, n: int) -> EgoState:
         """Integrate n sub-steps and return the state at their end (``advance`` by steps:
@@ -231,7 +235,12 @@ class Takeover:
         return columns
 
     def metrics(self) -> dict[str, object]:
+        """The recovery metrics over its window, t in [0, duration] (a host may drive the
+        vehicle on past it: a wreck rolling to rest; its trajectory has those rows)."""
         tr = self.trajectory()
+        inside = tr["t"] <= self.duration + 0.5 * self._h
+        if not inside.all():
+            tr = {name: column[inside] for name, column in tr.items()}
         # On a curve a car on its path is not parallel to it: its CG slips at the steady
         # cornering sideslip. The recovery's heading error is taken from that attitude
         # (on a straight path it is the heading error, bit for bit).

@@ -188,11 +188,15 @@ def test_leaving_the_road_in_a_curve(tmp_path, vy0, duration, left_road):
     e_y = tr["lateral_error"]
     if left_road:
         assert run.status == STATUS_LEFT_ROAD
-        # Seen the step it crossed the left edge, 4.8 m left of the middle lane, in the arc.
-        assert 4.8 < e_y[-1] < 4.8 + 0.5
-        assert np.all(e_y[:-10] < 4.8)
+        # Seen the step it crossed the left edge, 4.8 m left of the middle lane, in the arc;
+        # it stays in SUMO, driven on off the road.
+        seen = int(np.searchsorted(tr["t"], run.left_road_s - 1e-9))
+        assert 4.8 < e_y[seen] < 4.8 + 0.5
+        assert np.all(e_y[:seen - 10] < 4.8)
+        assert e_y[-1] >= e_y[seen] and run.outcome == "left_road"
         arc = run.route.stretch_start_m[run.route.lanes.index("s_right_a_1")]
-        assert run.route.path.station(tr["x"][-1], tr["y"][-1]) > arc
+        assert run.route.path.station(tr["x"][seen], tr["y"][seen]) > arc
     else:
         assert run.status is None
-        assert np.abs(e_y).max() < 4.8 and tr["t"][-1] == pytest.approx(duration)
+        window = tr["t"] <= duration + 1e-9
+        assert np.abs(e_y[window]).max() < 4.8 and tr["t"][window][-1] == pytest.approx(duration)

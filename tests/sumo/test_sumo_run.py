@@ -34,21 +34,42 @@ def rows_after(table, t):
 
 @pytest.fixture(scope="module", params=["sumo_case1", "sumo_case2"])
 def impact_and_baseline(request, tmp_path_factory):
-    """The scenario with the impact (A) and the very same one without it (B)."""
+    """The scenario with the impact (A), the very same one without it (B), and with the impact
+    but contacts not resolved (C: the ego passes through the car in the next lane)."""
     tmp = tmp_path_factory.mktemp(request.param)
     scenario = SCENARIOS / f"{request.param}.toml"
-    a, b = tmp / "A", tmp / "B"
+    a, b, c = tmp / "A", tmp / "B", tmp / "C"
     ra = run_cli("run", scenario, "-o", a)
     rb = run_cli("run", scenario, "-o", b, "--set", "collision.enabled=false")
-    assert ra.returncode == 0, ra.stderr
-    assert rb.returncode == 0, rb.stderr
-    return load_scenario(scenario), a, b
+    rc = run_cli("run", scenario, "-o", c, "--set", "contacts.enabled=false")
+    for r in (ra, rb, rc):
+        assert r.returncode == 0, r.stderr
+    return load_scenario(scenario), a, b, c
 
 
-def test_the_ego_is_pushed_off_and_recovers(impact_and_baseline):
-    _, a, _ = impact_and_baseline
+def test_the_ego_pushed_into_the_next_lane_hits_the_car_there(impact_and_baseline):
+    """The paper's 20 m/s lateral impact throws the ego into the left lane, into car_l.61: an
+    impact by impulse and momentum, the car taken over and driven by postcrash, its record in
+    collisions.parquet; the ego, hit back, does not recover."""
+    _, a, _, _ = impact_and_baseline
     metrics = json.loads((a / "metrics.json").read_text())
-    tr = pq.read_table(a / "trajectory.parquet").to_pydict()
+    assert metrics["secondary_impacts"] >= 1 and metrics["max_penetration_m"] <= 0.15
+    hit = {c["vehicle_a"] for c in metrics["collisions"]} | {
+        c["vehicle_b"] for c in metrics["collisions"]}
+    assert "car_l.61" in hit and "ego" in hit
+    assert [v["vehicle"] for v in metrics["vehicles"]][0] == "car_l.61"
+    assert (a / "trajectory_car_l.61.parquet").exists()
+    rows = pq.read_table(a / "collisions.parquet").to_pylist()
+    assert len(rows) == metrics["impacts"] and rows[0]["closing_speed_mps"] > 0.0
+    assert metrics["expected_mais3_occupants"] > 0.0
+    assert metrics["recovered"] is False
+
+
+def test_the_ego_is_pushed_off_and_recovers_without_contacts(impact_and_baseline):
+    _, _, _, c = impact_and_baseline
+    metrics = json.loads((c / "metrics.json").read_text())
+    assert not (c / "collisions.parquet").exists()
+    tr = pq.read_table(c / "trajectory.parquet").to_pydict()
     e_y = np.asarray(tr["lateral_error"])
     assert np.abs(e_y).max() >= 1.5
     assert abs(e_y[-1]) <= 0.5
@@ -58,11 +79,11 @@ def test_the_ego_is_pushed_off_and_recovers(impact_and_baseline):
         assert metrics[key] is not None
     assert metrics["max_neighbour_decel_mps2"] > 0.0
     for name in ("fcd.parquet", "collisions.xml", "ssm.xml", "run.png", "scenario.json"):
-        assert (a / name).exists(), name
+        assert (c / name).exists(), name
 
 
 def test_traffic_is_the_same_until_the_impact_and_reacts_after(impact_and_baseline):
-    scenario, a, b = impact_and_baseline
+    scenario, a, b, _ = impact_and_baseline
     t_impact = scenario.collisions()[0].time
     fa, fb = fcd(a), fcd(b)
     assert until(fa, t_impact).equals(until(fb, t_impact))
@@ -72,8 +93,10 @@ def test_traffic_is_the_same_until_the_impact_and_reacts_after(impact_and_baseli
     assert changed, "no vehicle other than the ego drove differently after the impact"
 
 
-def test_sumo_shows_the_ego_where_the_model_put_it(impact_and_baseline):
-    scenario, a, _ = impact_and_baseline
+@pytest.mark.parametrize("run", ["A", "C"])
+def test_sumo_shows_the_ego_where_the_model_put_it(impact_and_baseline, run):
+    scenario, *_ = impact_and_baseline
+    a = impact_and_baseline[1 if run == "A" else 3]
     t_impact = scenario.collisions()[0].time
     tr = pq.read_table(a / "trajectory.parquet").to_pydict()
     t = np.asarray(tr["t"])
@@ -82,7 +105,8 @@ def test_sumo_shows_the_ego_where_the_model_put_it(impact_and_baseline):
         ego["timestep_time"], ego["vehicle_x"], ego["vehicle_y"], ego["vehicle_angle"],
         ego["vehicle_speed"], strict=True)}
     half_length = 2.25
-    for k in range(0, round(scenario.duration / STEP) + 1):
+    # Every step postcrash drove it (A: until it left the road, wholly off it).
+    for k in range(0, min(round(scenario.duration / STEP), round(t[-1] / STEP)) + 1):
         i = int(np.argmin(np.abs(t - k * STEP)))
         assert abs(t[i] - k * STEP) < 1e-9
         xf, yf, angle = to_sumo(tr["x"][i], tr["y"][i], tr["psi"][i], half_length)
@@ -90,7 +114,11 @@ def test_sumo_shows_the_ego_where_the_model_put_it(impact_and_baseline):
         assert math.hypot(x - xf, y - yf) < 1e-6, k
         assert abs((ang - angle + 180.0) % 360.0 - 180.0) < 1e-3, k
     # No stall or speed glitch at the takeover or the handback: SUMO's speed is continuous.
-    for t_switch in (t_impact, t_impact + scenario.duration):
+    metrics = json.loads((a / "metrics.json").read_text())
+    if run == "A":
+        return  # it hits car_l.61 0.1 s after the impact: its speed jumps there
+    handback = [t_impact + scenario.duration] if metrics["outcome"] == "handed_back" else []
+    for t_switch in (t_impact, *handback):
         speeds = [by_time[round(t_switch + k * STEP, 3)][3] for k in range(-5, 6)]
         assert max(abs(np.diff(speeds))) < 0.5, (t_switch, speeds)
         assert min(speeds) > 25.0

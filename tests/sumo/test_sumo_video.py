@@ -60,9 +60,12 @@ def check_frame(frame):
 @pytest.fixture(scope="module")
 def case1(tmp_path_factory):
     """``postcrash video`` on sumo_case1 as a user runs it (SUMO ends at 165 s, after the
-    video's window), and the lateral error of the same impact on the model backend."""
+    video's window), and the lateral error of the same impact on the model backend. Contacts
+    are off: with them the ego hits car_l.61 in the next lane, which the model backend does
+    not have."""
     out = tmp_path_factory.mktemp("video") / "out.mp4"
-    r = run_cli("video", SCENARIOS / "sumo_case1.toml", "-o", out, "--set", "sumo.end=165.0")
+    r = run_cli("video", SCENARIOS / "sumo_case1.toml", "-o", out, "--set", "sumo.end=165.0",
+                "--set", "contacts.enabled=false")
     assert r.returncode == 0, r.stderr
     scenario = load_scenario(SCENARIOS / "sumo_case1.toml")
     # On a straight lane the takeover in SUMO is the model backend's run (both start at 30 m/s

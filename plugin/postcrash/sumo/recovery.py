@@ -29,6 +29,7 @@ from postcrash.errors import InputError
 from postcrash.impact import Impact
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, from_keywords
+from postcrash.scene import Driven, HostBody, Scene, Touch, resolve
 from postcrash.sumo.frames import from_sumo, to_sumo
 from postcrash.sumo.route_path import route_path
 from postcrash.takeover import EgoState, Takeover
@@ -36,13 +37,22 @@ from postcrash.vehicle import VehicleParams
 
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
+# What becomes of a vehicle postcrash drove, at the end (DESIGN §3.9).
+OUTCOME_HANDED_BACK = "handed_back"  # drivable: SUMO drives it again
+OUTCOME_STOPPED = "stopped_on_road"  # a wreck, held where it came to rest, on the road
+OUTCOME_LEFT_ROAD = "left_road"  # held where it came to rest, off the road
+OUTCOME_DRIVING = "driving"  # still postcrash's when the simulation ended
+OUTCOME_LEFT_NETWORK = "left_network"
+# A vehicle not drivable at the end of its recovery is driven on until it is this slow, then
+# held as a wreck (its driver, or the multi-collision brake, stops it).
+AT_REST_MPS = 10.0 / 3.6
 _UNBOUNDED_SPEED = 1e3  # m/s
 # The path reaches this far beyond where the ego would be at the end of the recovery at its
 # speed at the impact (a recovery law may speed it up).
 PATH_MARGIN_M = 200.0
 
 _NEIGHBOUR_VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_LENGTH, tc.VAR_WIDTH,
-                   tc.VAR_ACCELERATION]
+                   tc.VAR_ACCELERATION, tc.VAR_SPEED, tc.VAR_SPEED_LAT]
 
 
 @dataclass
@@ -70,12 +80,14 @@ class EgoRun:
     def __init__(self, sim, scenario: Scenario, event: CollisionSection, label: float,
                  step_length: float, *, vid: str | None = None,
                  start: EgoState | None = None, vehicle: VehicleParams | None = None,
-                 control: ControlSpec | None = None, touching: tuple[str, ...] = ()) -> None:
+                 control: ControlSpec | None = None, touching: tuple[str, ...] = (),
+                 restart: EgoRun | None = None) -> None:
         """The struck vehicle ``event.vehicle`` from its state in SUMO (``vid`` another one;
         ``start`` the state postcrash starts it from, a striker's after its impact;
         ``vehicle`` and ``control`` its model's and controller, the scenario's by default;
         ``touching`` the vehicles it is in contact with at the start: not a secondary
-        collision while they stay so)."""
+        collision while they stay so; ``restart`` the vehicle's earlier run, if postcrash
+        drove it before: a wreck or a car handed back, struck again)."""
         self.sim, self.vid, self.event = sim, vid or event.vehicle, event
         self.impact_time = label
         v = sim.vehicle
@@ -106,6 +118,11 @@ class EgoRun:
         self.speed_mode = v.getSpeedMode(self.vid)
         self.lane_change_mode = v.getLaneChangeMode(self.vid)
         self.max_speed = v.getMaxSpeed(self.vid)
+        self.earlier: list[EgoRun] = []
+        if restart is not None:  # SUMO's own settings are those before postcrash's first run
+            self.speed_mode, self.lane_change_mode = restart.speed_mode, restart.lane_change_mode
+            self.max_speed = restart.max_speed
+            self.earlier = [*restart.earlier, restart]
         v.setSpeedMode(self.vid, 0)
         v.setLaneChangeMode(self.vid, 0)
         # SUMO caps the speed it reports at the vehicle's top speed; the model is not bound by it.
@@ -124,6 +141,14 @@ class EgoRun:
         for other in touching:
             self.neighbourhood.contacts.touching(other, label)
         self._lanes: dict[str, tuple[ReferencePath | None, bool]] = {}
+        self.body = Driven(self.vid, self.takeover, self.length, self.width)
+        self.neighbours: dict = {}
+        self.held: tuple[float, float, float] | None = None  # a wreck's pose (SUMO's frame)
+        self.outcome: str | None = None
+        self.left_road_s: float | None = None  # s after its impact its CG left the road
+        self._vx_before = start.vx  # the model's vx at the start of the step placed
+        self._stop_pending = False
+        self.active = True  # false once the vehicle, struck again, has a run of its own
 
     def ego_pose(self) -> tuple[float, float, float]:
         """The CG pose: the model's while it drives, SUMO's after the handback."""
@@ -135,26 +160,39 @@ class EgoRun:
 
     def observe(self, label: float, sumo_contacts: set[str]) -> None:
         """After a SUMO step: the traffic around the ego, and whether it is still on the road."""
-        if not self.present:
+        if not self.present or not self.active:
             return
         if self.vid not in self.sim.vehicle.getIDList():
             self._gone(STATUS_LEFT_NETWORK)
             return
         neighbours = dict(self.sim.vehicle.getContextSubscriptionResults(self.vid))
         neighbours.pop(self.vid, None)
+        self.neighbours = neighbours
         self.neighbourhood.observe(label, (*self.ego_pose(), self.length, self.width),
                                    neighbours, sumo_contacts)
         if self.driving:
             st = self.takeover.state
-            if self.route.off_road(st.x, st.y, st.psi):
-                self._gone(STATUS_LEFT_ROAD)
-            elif self._past_a_dead_end(st.x, st.y):
+            if self._past_a_dead_end(st.x, st.y):
                 self._gone(STATUS_LEFT_NETWORK)
+            elif self.route.off_road(st.x, st.y, st.psi):
+                if self.status is None:
+                    self.status = STATUS_LEFT_ROAD
+                    self.left_road_s = self.takeover.t
+                # Its body wholly off the road, it is out of the traffic (SUMO cannot place a
+                # vehicle far from its lanes); until then it stays, driven on: it may come
+                # back, or come to rest beside the road.
+                if self.route.off_road(st.x, st.y, st.psi, 0.5 * math.hypot(self.length,
+                                                                             self.width)):
+                    self._gone(STATUS_LEFT_ROAD)
 
     def _past_a_dead_end(self, x: float, y: float) -> bool:
         """SUMO keeps a moved vehicle on its last lane wherever it is put, so the end of the
         network is ours to see: the CG past the end of a lane that leads nowhere."""
         lane = self.sim.vehicle.getLaneID(self.vid)
+        if not lane:
+            # SUMO maps a car turned across the road to no lane: the end of the network is
+            # past the end of its route's lanes, where they lead nowhere.
+            lane = self.route.lanes[-1]
         if lane not in self._lanes:
             shape = ReferencePath(self.sim.lane.getShape(lane)) if lane else None
             leads_on = bool(lane) and bool(self.sim.lane.getLinks(lane))
@@ -166,13 +204,98 @@ class EgoRun:
 
     def drive(self) -> None:
         """Advance the model by one SUMO step and place the ego for the next one."""
+        if self.prepare():
+            self.takeover.advance(self.step_length)
+        self.place()
+
+    def prepare(self) -> bool:
+        """Before a step: whether postcrash drives the vehicle through it. At the end of its
+        recovery a drivable vehicle (recovered) is handed back to SUMO; one that is not is
+        driven on until it comes to rest, then held there as a wreck (DESIGN §3.9)."""
+        if not self.driving:
+            return False
+        if self.handback and self.takeover.finished:
+            if self._recovered() or self._drivable_now():
+                self._hand_back()
+                return False
+            st = self.takeover.state
+            if math.hypot(st.vx, st.vy) <= AT_REST_MPS:
+                self._hold()
+                return False
+        self._vx_before = self.takeover.state.vx
+        return True
+
+    def _recovered(self) -> bool:
+        if not hasattr(self, "_recovered_at_end"):
+            self._recovered_at_end = bool(self.takeover.metrics()["recovered"])
+        return self._recovered_at_end
+
+    def _drivable_now(self) -> bool:
+        """Past its window, a vehicle driven on is drivable once it is inside the recovery's
+        thresholds on its path (a run's ``recovered`` asks that they hold too)."""
+        st, th = self.takeover.state, self.takeover.thresholds
+        e_y, e_psi = self.reference.errors([st.x], [st.y], [st.psi])
+        return (abs(float(e_y[0])) <= th.lateral_error_m
+                and abs(float(e_psi[0])) <= math.radians(th.heading_error_deg)
+                and abs(st.wz) <= th.yaw_rate_rad_s and st.vx > 0.0)
+
+    def _hold(self) -> None:
+        """A wreck: held at its pose, at rest, for the rest of the simulation; SUMO's traffic
+        sees a stopped vehicle."""
+        st = self.takeover.state
+        self.held = to_sumo(st.x, st.y, st.psi, self.cg_to_front)
+        self.driving = False
+        self.outcome = OUTCOME_LEFT_ROAD if self.route.off_road(st.x, st.y, st.psi) \
+            else OUTCOME_STOPPED
+        self.sim.vehicle.setSpeed(self.vid, 0.0)
+        self._stop_pending = True
+
+    def wreck(self) -> HostBody:
+        """A wreck as the scene sees it: at rest where it is held."""
+        st = self.takeover.state
+        m, iz = self.takeover.vehicle.m, self.takeover.vehicle.iz
+        return HostBody(self.vid, st.x, st.y, st.psi, 0.0, 0.0, 0.0, self.length, self.width,
+                        m, iz)
+
+    def release(self) -> None:
+        """A wreck struck again: no longer held (postcrash drives it afresh)."""
+        if self.held is None:
+            return
+        self.held = None
+        try:
+            if self.sim.vehicle.isStopped(self.vid):
+                self.sim.vehicle.resume(self.vid)
+        except self._traci_error:
+            pass
+
+    def place(self) -> None:
+        """After the model's step: the vehicle where the model has it, for SUMO's next step
+        (a wreck where it is held)."""
+        if self.held is not None and self.present:
+            xf, yf, angle = self.held
+            v = self.sim.vehicle
+            try:
+                if self._stop_pending:
+                    # A stopped vehicle, not one at speed 0: SUMO's traffic changes lanes
+                    # around a stop strategically, well before it (SUMO issue 18031).
+                    self._stop_pending = False
+                    lane = v.getLaneID(self.vid)
+                    if lane and not lane.startswith(":"):
+                        pos = v.getLanePosition(self.vid)
+                        v.setStop(self.vid, v.getRoadID(self.vid), pos=pos,
+                                  laneIndex=v.getLaneIndex(self.vid), duration=1e6,
+                                  startPos=max(0.0, pos - 2.0))
+                        v.setSpeed(self.vid, -1.0)
+                # Every step at its pose: a stop alone lets SUMO turn it along its lane.
+                v.moveToXY(self.vid, "", -1, xf, yf, angle, keepRoute=2)
+                v.setPreviousSpeed(self.vid, 0.0)
+            except self._traci_error:
+                self._gone(STATUS_LEFT_NETWORK)
+            return
         if not self.driving:
             return
-        if self.handback and self.takeover.finished:
-            self._hand_back()
-            return
-        vx_before = self.takeover.state.vx
-        st = self.takeover.advance(self.step_length)
+        vx_before = self._vx_before
+        st = self.takeover.state
         xf, yf, angle = to_sumo(st.x, st.y, st.psi, self.cg_to_front)
         try:
             # keepRoute=2: exactly here, off-lane too; the route is kept where possible.
@@ -197,10 +320,13 @@ class EgoRun:
         v.setLaneChangeMode(self.vid, self.lane_change_mode)
         v.setSpeed(self.vid, -1.0)
         self.driving = False
+        self.outcome = OUTCOME_HANDED_BACK
 
     def _gone(self, status: str) -> None:
         self.status = status
+        self.outcome = OUTCOME_LEFT_ROAD if status == STATUS_LEFT_ROAD else OUTCOME_LEFT_NETWORK
         self.driving = False
+        self.held = None
         self.present = False
         if self.vid in self.sim.vehicle.getIDList():
             # Off the road it is out of the traffic: take it out of SUMO (and its subscription,
@@ -214,6 +340,15 @@ class EgoRun:
         """At the end of the simulation, before SUMO closes: the lane the ego ends in."""
         if self.final_lane is None and self.present:
             self.final_lane = self.sim.vehicle.getLaneID(self.vid)
+        if self.outcome is None:
+            self.outcome = OUTCOME_DRIVING
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The run's log, the columns of ``trajectory.parquet``."""
+        from postcrash.runner import TRAJECTORY_COLUMNS
+
+        tr = self.takeover.trajectory()
+        return {name: tr[name] for name in TRAJECTORY_COLUMNS}
 
     def metrics(self, ssm_min_ttc: float | None = None) -> dict[str, object]:
         record = self.takeover.metrics()
@@ -222,6 +357,8 @@ class EgoRun:
         n = self.neighbourhood
         record.update({
             "vehicle": self.vid,
+            "outcome": self.outcome,
+            "left_road_s": self.left_road_s,
             "impact_time_s": self.impact_time,
             "vx0_mps": self.takeover.start.vx,
             "lane_at_impact": self.lane_at_impact,
@@ -257,6 +394,13 @@ class Recovery(StepListener):
         self.min_ttc_s: float | None = None  # from SUMO's SSM output, when the run has one
         self.end_time: float | None = None  # when the recovery finished
         self._listening = True
+        c = scenario.contacts
+        self.scene = Scene(restitution=c.restitution, friction=c.friction,
+                           substep=scenario.substep,
+                           check_steps=max(1, round(0.01 / scenario.substep)))
+        self.struck: dict[str, EgoRun] = {}  # host vehicles taken over at a contact
+        self._headings: dict[str, tuple[float, float]] = {}  # a host vehicle's last (t, ψ)
+        self._inertia: dict[str, tuple[float, float]] = {}
 
     @property
     def started(self) -> bool:
@@ -271,7 +415,9 @@ class Recovery(StepListener):
             for run in self._runs())
 
     def _runs(self) -> list[EgoRun]:
-        return [r for r in (self.run, self.striker) if r is not None]
+        """The runs that drive or hold a vehicle now."""
+        return [r for r in (self.run, self.striker, *self.struck.values())
+                if r is not None and r.active]
 
     def step(self, t: float = 0.0) -> bool:
         """After each ``simulationStep()``: whether to stay among the simulation's listeners."""
@@ -298,15 +444,76 @@ class Recovery(StepListener):
         else:
             for run in self._runs():
                 run.observe(label, _sumo_contacts(self.sim, run.vid))
-        for run in self._runs():
-            run.drive()
+        self._drive(label)
         if self.finished and not any(run.driving for run in self._runs()):
+            if self.end_time is None:
+                self.end_time = label
+            if any(run.held is not None for run in self._runs()):
+                return True  # the wrecks stay where they are, to the end
             for run in self._runs():
                 run.finish()
-            self.end_time = label
             self._listening = False  # the simulation drops the listener on this answer
             return False
         return True
+
+    def _drive(self, label: float) -> None:
+        """One SUMO step of every vehicle postcrash drives: through the scene, where every
+        contact is an impact (DESIGN §3.9), or each on its own with ``contacts.enabled``
+        false; then each placed for SUMO's next step."""
+        driving = [run for run in self._runs() if run.prepare()]
+        if not self.scenario.contacts.enabled:
+            for run in driving:
+                run.takeover.advance(self._dt)
+        else:
+            self.scene.driven = {run.vid: run.body for run in driving}
+            held = [run for run in self._runs() if run.held is not None and run.present]
+            n = round(self._dt / self.scenario.substep)
+            self.scene.step(label, n, self._hosts(label, driving + held), self._take_over,
+                            watched=[run.wreck() for run in held])
+        for run in self._runs():
+            run.place()
+
+    def _hosts(self, label: float, driving: list[EgoRun]) -> list[HostBody]:
+        """SUMO's vehicles around those postcrash drives, at their poses now, moving on at
+        their speed along their heading and sideways (the sublane model's) and at the yaw
+        rate of their last step."""
+        seen: dict[str, HostBody] = {}
+        ours = {run.vid for run in self._runs() if run.driving or run.held is not None}
+        for run in driving:
+            for vid, v in run.neighbours.items():
+                if vid in ours or vid in seen:
+                    continue
+                length, width = v[tc.VAR_LENGTH], v[tc.VAR_WIDTH]
+                x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
+                last = self._headings.get(vid)
+                wz = 0.0
+                if last is not None and label - last[0] <= 1.5 * self._dt:
+                    wz = math.remainder(psi - last[1], 2.0 * math.pi) / (label - last[0])
+                self._headings[vid] = (label, psi)
+                speed, lateral = v[tc.VAR_SPEED], v[tc.VAR_SPEED_LAT]
+                c, sn = math.cos(psi), math.sin(psi)
+                if vid not in self._inertia:
+                    mass = self.sim.vehicle.getMass(vid)
+                    self._inertia[vid] = (mass, mass * (length**2 + width**2) / 12.0)
+                mass, iz = self._inertia[vid]
+                seen[vid] = HostBody(vid, x, y, psi, speed * c - lateral * sn,
+                                     speed * sn + lateral * c, wz, length, width, mass, iz)
+        return list(seen.values())
+
+    def _take_over(self, body: HostBody, t: float, state: EgoState) -> Driven:
+        """A SUMO vehicle struck at time t: postcrash's from now on, from its state after the
+        impulse, under ``contacts.control`` (a wreck or a car handed back struck again is
+        taken over afresh)."""
+        params = self.scenario.vehicle.params().with_overrides(m=body.mass, iz=body.iz)
+        old = next((r for r in self._runs() if r.vid == body.vid), None)
+        if old is not None:
+            old.release()
+            old.active = False  # its record stays; the new run drives the vehicle
+        run = EgoRun(self.sim, self.scenario, self.event, round(t, 9), self._dt, vid=body.vid,
+                     start=state, vehicle=params, control=self.scenario.contacts.control.spec(),
+                     restart=old)
+        self.struck[body.vid] = run
+        return run.body
 
     def _strike(self, label: float) -> None:
         """The impact from the striker (DESIGN §3.7): from the ego's motion in SUMO and the
@@ -337,19 +544,42 @@ class Recovery(StepListener):
         after = self.impact.ego
         x, y, psi = from_sumo(*v.getPosition(vid), v.getAngle(vid), _cg_to_front(
             self.scenario, length))
+        self._record_primary(label, x, y, psi, ego, striker.vehicle or "striker", length,
+                             width)
         touching = (striker.vehicle,) if striker.vehicle is not None else ()
         self.run = EgoRun(self.sim, self.scenario, self.event, label, self._dt,
                           start=EgoState(after.vx, after.vy, after.wz, x, y, psi),
                           touching=touching)
         if striker.vehicle is None:
             return
-        # The striker in contact: its CG at P - L/2·(cos h, sin h) in the ego's frame.
+        # The striker in contact: its leading front corner at P (impact.striker_body).
         self.striker = EgoRun(
             self.sim, self.scenario, self.event, label, self._dt, vid=striker.vehicle,
             start=EgoState(*self.impact.striker_in_world(x, y, psi, striker.heading_deg)),
             vehicle=params.with_overrides(m=self.impact.striker_before.mass,
                                           iz=self.impact.striker_before.iz),
             control=striker.control.spec(), touching=(vid,))
+
+    def _record_primary(self, label: float, x: float, y: float, psi: float,
+                        ego: impact.Body, striker: str, length: float, width: float) -> None:
+        """The first impact among the run's impacts (DESIGN §3.9): the same impulse, recorded
+        in the world frame as every later one."""
+        imp, c, sn = self.impact, math.cos(psi), math.sin(psi)
+        spec = self.event.striker
+
+        def world(b: impact.Body, vid: str, heading: float) -> HostBody:
+            return HostBody(vid, x + c * b.x - sn * b.y, y + sn * b.x + c * b.y, heading,
+                            c * b.vx - sn * b.vy, sn * b.vx + c * b.vy, b.wz, 0.0, 0.0,
+                            b.mass, b.iz)
+
+        where = impact.contact(spec.face, spec.offset_m, length, width)
+        (px, py), (nx, ny) = where.point, where.normal
+        touching = Touch(self.vehicle, striker, 0.0, (x + c * px - sn * py, y + sn * px + c * py),
+                         (c * nx - sn * ny, sn * nx + c * ny), imp.approach_mps)
+        _, record = resolve(world(ego, self.vehicle, psi), world(
+            imp.striker_before, striker, psi + math.radians(spec.heading_deg)), 0.0, touching,
+            spec.restitution, spec.contact_friction)
+        self.scene.impact(record, label, kind="primary")
 
     def close(self) -> None:
         """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
@@ -373,7 +603,21 @@ class Recovery(StepListener):
             record["impact"] = self.impact.record()
         if self.striker is not None:
             record["striker"] = self.striker.metrics()
+        if self.scenario.contacts.enabled:
+            record.update(impacts_summary(self.scene, self.vehicle))
+            record["vehicles"] = [run.metrics() for run in self.struck.values()]
+            secondary = [r for r in self.scene.records if r["impact"] == "secondary"
+                         and self.vehicle in (r["vehicle_a"], r["vehicle_b"])]
+            record["secondary_collisions"] = len(secondary)
+            record["secondary_collision_events"] = [
+                {"vehicle": r["vehicle_b"] if r["vehicle_a"] == self.vehicle
+                 else r["vehicle_a"], "time_s": r["time_s"], "x": r["contact_x"],
+                 "y": r["contact_y"]} for r in secondary]
         return record
+
+    def collisions(self) -> list[dict[str, object]]:
+        """Every impact of the run, the first included (the rows of ``collisions.parquet``)."""
+        return list(self.scene.records)
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The recovery's log, the columns of ``trajectory.parquet``."""
@@ -470,6 +714,34 @@ def _recovery(sim, ego: str, time: float, keywords: dict[str, Any]) -> Recovery:
             "collision": {**collision, "vehicle": ego, "time": float(time)}}
     scenario = from_keywords(data, ATTACH, attached=True, step_length=dt)
     return Recovery(sim, scenario, scenario.collision, ATTACH)
+
+
+def impacts_summary(scene: Scene, ego: str) -> dict[str, object]:
+    """A run's impacts in brief (DESIGN §3.9): how many, the vehicles they involved, the
+    largest delta-V, and the expected number of occupants with MAIS 3+ injuries (one occupant
+    a vehicle, each at the risk of its largest-delta-V impact)."""
+    risk: dict[str, tuple[float, float]] = {}  # vehicle: (its largest delta-V, its risk)
+    for r in scene.records:
+        for name in ("a", "b"):
+            vid, dv = r[f"vehicle_{name}"], r[f"{name}_delta_v_mps"]
+            if vid not in risk or dv > risk[vid][0]:
+                risk[vid] = (dv, r[f"{name}_mais3_risk"])
+    involved = set(risk) | {ego}
+    return {
+        "impacts": len(scene.records),
+        "secondary_impacts": sum(r["impact"] == "secondary" for r in scene.records),
+        "impulses": scene.impulses,
+        "vehicles_involved": len(involved),
+        "max_delta_v_mps": max((dv for dv, _ in risk.values()), default=0.0),
+        "expected_mais3_occupants": sum(p for _, p in risk.values()),
+        "max_penetration_m": max(scene.max_depth_m, default=0.0),
+        "collisions": [{k: r[k] for k in _BRIEF} for r in scene.records],
+    }
+
+
+_BRIEF = ("time_s", "impact", "vehicle_a", "vehicle_b", "closing_speed_mps", "contact",
+          "a_delta_v_mps", "a_pdof_deg", "a_mais3_risk", "b_delta_v_mps", "b_pdof_deg",
+          "b_mais3_risk", "total_energy_loss_j", "impulses")
 
 
 def _cg_to_front(scenario: Scenario, length: float) -> float:

@@ -57,11 +57,12 @@ class RoutePath:
         i = min(max(i, 0), len(self.stretch_start_m) - 1)
         return float(self.right_edge_m[i]), float(self.left_edge_m[i])
 
-    def off_road(self, x: float, y: float, psi: float) -> bool:
-        """Whether a CG at (x, y) lies beyond the road's right or left edge."""
+    def off_road(self, x: float, y: float, psi: float, margin_m: float = 0.0) -> bool:
+        """Whether a CG at (x, y) lies beyond the road's right or left edge (by more than
+        ``margin_m``)."""
         e_y = float(self.path.errors([x], [y], [psi])[0][0])
         right, left = self.road_edges(self.path.station(x, y))
-        return e_y < right or e_y > left
+        return e_y < right - margin_m or e_y > left + margin_m
 
 
 def route_path(sim: ModuleType, vid: str, ahead_m: float,
