@@ -98,6 +98,10 @@ def _summary(name: str, m: dict) -> str:
             + f", peak lateral deviation {m['peak_lateral_deviation_m']:.3f} m")
     if "secondary_collisions" in m:
         text += f", secondary collisions {m['secondary_collisions']}"
+    if "impacts" in m:
+        text += (f"; impacts {m['impacts']} ({m['secondary_impacts']} secondary), vehicles "
+                 f"involved {m['vehicles_involved']}, expected MAIS 3+ occupants "
+                 f"{m['expected_mais3_occupants']:.2f}")
     return text + f", status {m['status']}"
 
 
