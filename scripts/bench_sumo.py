@@ -5,7 +5,9 @@ paper's Case 1 impact at 140 s, 1 ms RK4 sub-steps) four ways, interleaved in ro
 busy spell on a shared machine hits each alike, and prints, side by side:
 
 - the wall time of the simulation with the takeover and without it (the same scenario with
-  ``collision.enabled = false``), and their ratio (target: at most 1.15);
+  ``collision.enabled = false``), and their ratio (target: at most 1.15), with every contact
+  resolved as an impact (DESIGN §3.9, the default) and with contacts off
+  (``contacts.enabled = false``: the vehicles pass through each other);
 - the same through TraCI (a SUMO process and a socket) instead of libsumo, and libsumo's
   speed-up over it.
 
@@ -32,8 +34,12 @@ REPO = Path(__file__).resolve().parent.parent
 TARGET_OVERHEAD = 1.15
 
 
-def timed_run(scenario_path: Path, impact: bool, interface: str) -> tuple[float, Path]:
-    sets = [f"collision.enabled={str(impact).lower()}", f"sumo.interface={interface}"]
+VARIANTS = {"baseline": ["collision.enabled=false"],
+            "no contacts": ["contacts.enabled=false"], "takeover": []}
+
+
+def timed_run(scenario_path: Path, variant: str, interface: str) -> tuple[float, Path]:
+    sets = [*VARIANTS[variant], f"sumo.interface={interface}"]
     scenario = load_scenario(scenario_path, sets)
     folder = Path(tempfile.mkdtemp(prefix="bench_sumo_"))
     start = time.perf_counter()
@@ -53,17 +59,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "sumo_case1.toml")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--libsumo-only", action="store_true", help="skip TraCI")
     args = parser.parse_args()
+    interfaces = ("libsumo",) if args.libsumo_only else ("libsumo", "traci")
     scenario = load_scenario(args.scenario)
-    best: dict[tuple[str, bool], float] = {}
+    best: dict[tuple[str, str], float] = {}
     folder = None
     for _ in range(args.repeats):
-        for interface in ("libsumo", "traci"):
-            for impact in (False, True):
-                wall, folder_run = timed_run(args.scenario, impact, interface)
-                key = (interface, impact)
+        for interface in interfaces:
+            for variant in VARIANTS:
+                wall, folder_run = timed_run(args.scenario, variant, interface)
+                key = (interface, variant)
                 best[key] = min(best.get(key, wall), wall)
-                folder = folder_run if impact and interface == "libsumo" else folder
+                folder = folder_run if variant == "takeover" and interface == "libsumo" \
+                    else folder
     at_once, in_all = vehicle_counts(folder)
     sim_s = scenario.sumo.end_s
     print(f"postcrash SUMO benchmark: {args.scenario.name}, {sim_s:g} s simulated at "
@@ -71,21 +80,24 @@ def main() -> None:
           f"for {scenario.duration:g} s, RK4 sub-step {scenario.substep * 1e3:g} ms")
     print(f"  vehicles: {at_once} at once at most, {in_all} in all; best of {args.repeats} "
           "interleaved rounds\n")
-    print(f"{'interface':10s} {'baseline [s]':>13s} {'takeover [s]':>13s} {'ratio':>7s}  target")
-    for interface in ("libsumo", "traci"):
-        base, take = best[interface, False], best[interface, True]
+    print(f"{'interface':10s} {'baseline [s]':>13s} {'no contacts':>12s} {'ratio':>7s} "
+          f"{'takeover [s]':>13s} {'ratio':>7s}  target")
+    for interface in interfaces:
+        base, ghost, take = (best[interface, v] for v in VARIANTS)
         ratio = take / base
         verdict = "PASS" if ratio <= TARGET_OVERHEAD else "FAIL"
-        print(f"{interface:10s} {base:13.2f} {take:13.2f} {ratio:7.3f}  "
-              f"<= {TARGET_OVERHEAD} {verdict}")
-    lib_cost = best["libsumo", True] - best["libsumo", False]
-    traci_cost = best["traci", True] - best["traci", False]
-    print(f"\nlibsumo speed-up over TraCI: baseline "
-          f"{best['traci', False] / best['libsumo', False]:.2f}x, takeover "
-          f"{best['traci', True] / best['libsumo', True]:.2f}x; the takeover's own cost "
-          f"(takeover - baseline): libsumo {lib_cost:.2f} s, TraCI {traci_cost:.2f} s")
+        print(f"{interface:10s} {base:13.2f} {ghost:12.2f} {ghost / base:7.3f} {take:13.2f} "
+              f"{ratio:7.3f}  <= {TARGET_OVERHEAD} {verdict}")
+    lib_cost = best["libsumo", "takeover"] - best["libsumo", "baseline"]
+    print(f"\nthe takeover's own cost (takeover - baseline), libsumo: {lib_cost:.2f} s")
+    if "traci" in interfaces:
+        traci_cost = best["traci", "takeover"] - best["traci", "baseline"]
+        print(f"libsumo speed-up over TraCI: baseline "
+              f"{best['traci', 'baseline'] / best['libsumo', 'baseline']:.2f}x, takeover "
+              f"{best['traci', 'takeover'] / best['libsumo', 'takeover']:.2f}x; the takeover's "
+              f"own cost through TraCI: {traci_cost:.2f} s")
     print(f"simulated seconds per wall second (libsumo, takeover): "
-          f"{sim_s / best['libsumo', True]:.1f}")
+          f"{sim_s / best['libsumo', 'takeover']:.1f}")
 
 
 if __name__ == "__main__":

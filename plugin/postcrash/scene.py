@@ -31,6 +31,7 @@ CHECK_S = 0.01  # s between contact checks where a contact is possible: the sear
 _MAX_ACCEL = 15.0  # m/s², more than tyres give: how far a vehicle's speed may change in a step
 _MARGIN_M = 0.05  # m added to what two vehicles can close in a step
 _MAX_ROUNDS = 8  # impulses at one instant until no pair in contact approaches
+_APPROACH_MPS = 1e-6  # slower than this along the normal is resting, not approaching
 # Impulses on a pair this close after its last are one impact: bodies in contact touch again
 # at every sub-step while they slide on each other or swing round.
 MERGE_S = 0.5
@@ -297,7 +298,7 @@ class Scene:
         found = []
         for a, b in pairs:
             t = touch(a, b, s)
-            if t is not None and t.approach > 0.0:
+            if t is not None and t.approach > _APPROACH_MPS:
                 found.append(t)
         return found
 
@@ -315,9 +316,12 @@ class Scene:
                 a = self.driven.get(where.a) or others[where.a]
                 b = self.driven.get(where.b) or others[where.b]
                 current = touch(a, b, s)  # an impulse before this one may have changed it
-                if current is None or current.approach <= 0.0:
+                if current is None or current.approach <= _APPROACH_MPS:
                     continue
-                _, record = resolve(a, b, s, current, self.restitution, self.friction)
+                try:
+                    _, record = resolve(a, b, s, current, self.restitution, self.friction)
+                except impact.NoApproach:
+                    continue  # approaching in the world frame, not in a's: a rounding
                 self.impact(record, now + s)
                 for name, body in (("a", a), ("b", b)):
                     vx, vy = record[f"{name}_vx_after"], record[f"{name}_vy_after"]

@@ -90,6 +90,9 @@ def _statistics(table: pa.Table) -> dict:
         "statuses": {s["values"]: s["counts"] for s in sorted(statuses,
                                                               key=lambda s: s["values"])},
     }
+    if "impacts" in table.column_names and finished.num_rows and \
+            finished["impacts"].null_count < finished.num_rows:
+        result.update(_impacts(finished))
     # The actuator effort the controller asked for; null in a run that logs none.
     for name in ("max_steer_rad", "max_steer_rate_rad_s"):
         if name in table.column_names:
@@ -97,6 +100,22 @@ def _statistics(table: pa.Table) -> dict:
             values = values[np.isfinite(values)]
             result[name] = float(values.max()) if len(values) else None
     return result
+
+
+def _impacts(finished: pa.Table) -> dict:
+    """Multiple-event crashes (DESIGN §3.9): how often an impact is followed by another, how
+    many vehicles it involves, how hard the later impacts are, and the injuries to expect."""
+    secondary = _floats(finished, "secondary_impacts")
+    followed = secondary >= 1
+    dv = _floats(finished, "secondary_max_delta_v_mps")
+    return {
+        "followed_by_secondary_impact_fraction": float(followed.mean()),
+        "vehicles_involved_mean": float(np.nanmean(_floats(finished, "vehicles_involved"))),
+        "secondary_max_delta_v_mps": _percentiles(dv[np.isfinite(dv)]),
+        "expected_mais3_occupants_per_impact": float(
+            np.nanmean(_floats(finished, "expected_mais3_occupants"))),
+        "max_penetration_m": float(np.nanmax(_floats(finished, "max_penetration_m"))),
+    }
 
 
 DELTA_V_BIN_MPS = 2.0  # the width of the delta-V bins (crash statistics use km/h: 7.2)
@@ -345,7 +364,47 @@ def figures(table: pa.Table, keys: list[str], folder: Path, title: str,
     dv = _delta_v(finished)
     if dv is not None:
         written.append(_delta_v_curves(dv, ok, at, folder / "recovery_by_delta_v.png", title))
+    if "impacts" in finished.column_names and finished["impacts"].null_count < finished.num_rows:
+        written.append(_impact_bars(finished, at, folder / "multiple_events.png", title))
     return written
+
+
+def _impact_bars(finished: pa.Table, at: list[tuple[dict, np.ndarray]], path: Path,
+                 title: str) -> Path:
+    """Multiple-event crashes a grid point: the share of impacts followed by another, the
+    vehicles involved, the largest secondary delta-V and the expected MAIS 3+ occupants."""
+    groups = at or [({}, np.ones(finished.num_rows, dtype=bool))]
+    keys = list(groups[0][0])
+    names = [str(p[keys[0]]) if len(keys) == 1 else point_label(p) or "all"
+             for p, _ in groups]
+    secondary = _floats(finished, "secondary_impacts") >= 1
+    involved = _floats(finished, "vehicles_involved")
+    dv = _floats(finished, "secondary_max_delta_v_mps")
+    risk = _floats(finished, "expected_mais3_occupants")
+    panels = [
+        ("followed by a secondary impact [%]", [100.0 * secondary[h].mean() for _, h in groups]),
+        ("vehicles involved (mean)", [np.nanmean(involved[h]) for _, h in groups]),
+        ("largest secondary delta-V, median [m/s]",
+         [np.nanmedian(dv[h]) if np.isfinite(dv[h]).any() else 0.0 for _, h in groups]),
+        ("expected MAIS 3+ occupants an impact", [np.nanmean(risk[h]) for _, h in groups]),
+    ]
+    fig, axes = plt.subplots(1, 4, figsize=(14, 1.6 + 0.4 * len(groups)), sharey=True,
+                             layout="constrained")
+    for ax, (label, values) in zip(axes, panels, strict=True):
+        ax.barh(range(len(groups)), values, color="C3", height=0.7)
+        for i, value in enumerate(values):
+            ax.annotate(f"{value:.2f}" if value < 10 else f"{value:.0f}", (value, i),
+                        xytext=(4, 0), textcoords="offset points", va="center", fontsize=8)
+        ax.set(xlabel=label)
+        ax.grid(axis="x", color="0.9")
+        ax.set_axisbelow(True)
+        ax.margins(x=0.25)
+    axes[0].set_yticks(range(len(groups)), names, fontsize=9)
+    axes[0].set_ylim(len(groups) - 0.5, -0.5)
+    fig.suptitle(f"{title}: multiple-event crashes, {finished.num_rows} runs")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _delta_v_curves(dv: np.ndarray, ok: np.ndarray, at: list[tuple[dict, np.ndarray]],

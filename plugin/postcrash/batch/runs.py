@@ -8,6 +8,7 @@ call the very same code.
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import tempfile
@@ -70,6 +71,13 @@ def _scalars(metrics: dict) -> dict:
     return row
 
 
+def _collisions(result) -> dict:
+    """A run's impact records, whole, for the batch's own checks and summaries."""
+    if result.collisions is None:
+        return {}
+    return {"collisions_json": json.dumps(result.collisions, allow_nan=False)}
+
+
 def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
     """One host-backend run (SUMO, highway-env) in this process; never raises."""
     index, run_id, data, values = item
@@ -86,7 +94,7 @@ def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
             with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
                 result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}")
         row = {**values, "index": index, "run_id": run_id, **_scalars(result.metrics),
-               "error": None}
+               **_collisions(result), "error": None}
     except Exception as e:  # a run that raises is a result, not the batch's end
         message = str(e) if isinstance(e, InputError) else traceback.format_exc(limit=3)
         return error_row(item, message.strip(), time.perf_counter() - start)

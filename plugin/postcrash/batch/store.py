@@ -43,6 +43,16 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "pdof_deg": pa.float64(),
     "impulse_ns": pa.float64(),
     "energy_loss_j": pa.float64(),
+    # Every contact an impact (DESIGN §3.9): the run's impacts, and each one's record.
+    "impacts": pa.int64(),
+    "secondary_impacts": pa.int64(),
+    "vehicles_involved": pa.int64(),
+    "max_delta_v_mps": pa.float64(),
+    "secondary_max_delta_v_mps": pa.float64(),
+    "expected_mais3_occupants": pa.float64(),
+    "max_penetration_m": pa.float64(),
+    "outcome": pa.string(),
+    "collisions_json": pa.string(),  # the run's collisions.parquet rows, as a JSON list
     "status": pa.string(),
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),

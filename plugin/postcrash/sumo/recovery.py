@@ -393,6 +393,10 @@ class Recovery(StepListener):
         self.impact: Impact | None = None  # the impact from a striker (DESIGN §3.7)
         self.min_ttc_s: float | None = None  # from SUMO's SSM output, when the run has one
         self.end_time: float | None = None  # when the recovery finished
+        # The simulation's last step, where one is known (``postcrash run``): nothing is placed
+        # after it. libsumo keeps a vehicle moved by moveToXY for the next step past its
+        # close, and the next simulation in the process dies of it (a segfault: libsumo 1.28).
+        self.last_label: float | None = None
         self._listening = True
         c = scenario.contacts
         self.scene = Scene(restitution=c.restitution, friction=c.friction,
@@ -470,6 +474,8 @@ class Recovery(StepListener):
             n = round(self._dt / self.scenario.substep)
             self.scene.step(label, n, self._hosts(label, driving + held), self._take_over,
                             watched=[run.wreck() for run in held])
+        if self.last_label is not None and label >= self.last_label - 0.5 * self._dt:
+            return
         for run in self._runs():
             run.place()
 
@@ -733,6 +739,9 @@ def impacts_summary(scene: Scene, ego: str) -> dict[str, object]:
         "impulses": scene.impulses,
         "vehicles_involved": len(involved),
         "max_delta_v_mps": max((dv for dv, _ in risk.values()), default=0.0),
+        "secondary_max_delta_v_mps": max(
+            (max(r["a_delta_v_mps"], r["b_delta_v_mps"]) for r in scene.records
+             if r["impact"] == "secondary"), default=None),
         "expected_mais3_occupants": sum(p for _, p in risk.values()),
         "max_penetration_m": max(scene.max_depth_m, default=0.0),
         "collisions": [{k: r[k] for k in _BRIEF} for r in scene.records],

@@ -19,6 +19,9 @@ def run_sumo(scenario: Scenario, folder: Path, source: str) -> list[Recovery]:
     events = sorted(scenario.collisions(), key=lambda e: e.time)
     sim = host.start(scenario, folder, [e.vehicle for e in events], source)
     recoveries = [Recovery(sim, scenario, e, source, scenario.sumo.route_files) for e in events]
+    if scenario.sumo.end_s is not None:
+        for recovery in recoveries:
+            recovery.last_label = round(scenario.sumo.end_s - scenario.sumo.step, 9)
     try:
         for recovery in recoveries:
             sim.addStepListener(recovery)
