@@ -75,6 +75,9 @@ def test_a_batch_row_is_the_single_run_of_its_scenario(impacts):
     ("impacts_case2", 2000, ["collision.vy0", "collision.wz0"]),
     ("vehicles", 200, ["vehicle.preset", "vehicle.mass_scale"]),
     ("sumo_density", 40, ["sumo.scale", "sumo.seed"]),
+    ("multi_event", 160, ["sumo.seed", "collision.striker.speed", "collision.striker.heading_deg",
+                          "collision.striker.mass", "collision.striker.offset_m",
+                          "control.kind"]),
     ("controllers", 10000, ["collision.vy0", "collision.wz0", "control.kind"]),
     ("model_mismatch", 2000, ["collision.vy0", "collision.wz0", "control.kind",
                               "control.design_model", "model.name"]),
@@ -252,3 +255,43 @@ def test_side_impacts_vary_the_striker_per_run_and_report_against_delta_v(tmp_pa
     for group in summary["groups"]:
         assert sum(b["runs"] for b in group["by_delta_v"]) == 40
     assert (tmp_path / "out" / "recovery_by_delta_v.png").exists()
+
+
+def test_the_multi_event_experiment_records_every_impact_of_every_run(tmp_path):
+    """multi_event.toml, 3 runs a controller for two of them, on 2 worker processes (several
+    SUMO runs in each: libsumo must survive a run ending with vehicles postcrash moves): each
+    row carries its impacts' records, which conserve momentum and are impact.solve's; the
+    summary and a figure compare the controllers' multiple-event crashes."""
+    from postcrash.scene import check
+
+    experiment = tmp_path / "multi.toml"
+    source = REPO / "scenarios" / "experiments" / "multi_event.toml"
+    text = source.read_text().replace("runs = 40", "runs = 3").replace(
+        'base = "../sumo_multi_event.toml"',
+        f'base = "{REPO / "scenarios" / "sumo_multi_event.toml"}"')
+    experiment.write_text(text.replace('"control.kind" = {grid = ["none", "brake", '
+                                       '"heuristic", "feedback"]}',
+                                       '"control.kind" = {grid = ["none", "feedback"]}'))
+    r = run_cli("batch", experiment, "-o", tmp_path / "out", "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    assert len(rows) == 6 and not [row for row in rows if row["error"]]
+    for row in rows:
+        records = json.loads(row["collisions_json"])
+        assert len(records) == row["impacts"] >= 1 and records[0]["impact"] == "primary"
+        assert row["max_penetration_m"] <= 0.15
+        for rec in records:
+            assert check(rec) <= 1e-9
+            total = rec["a_mass_kg"] + rec["b_mass_kg"]
+            for axis in ("vx", "vy"):
+                before = rec["a_mass_kg"] * rec[f"a_{axis}"] + rec["b_mass_kg"] * rec[f"b_{axis}"]
+                after = (rec["a_mass_kg"] * rec[f"a_{axis}_after"]
+                         + rec["b_mass_kg"] * rec[f"b_{axis}_after"])
+                assert abs(after - before) <= 1e-9 * total * max(1.0, abs(before) / total)
+            assert rec["total_energy_loss_j"] >= 0.0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for group in summary["groups"]:
+        assert 0.0 <= group["followed_by_secondary_impact_fraction"] <= 1.0
+        assert group["vehicles_involved_mean"] >= 2.0  # the ego and its striker at least
+        assert group["expected_mais3_occupants_per_impact"] > 0.0
+    assert (tmp_path / "out" / "multiple_events.png").exists()
