@@ -159,14 +159,20 @@ def _run_highway(scenario: Scenario, source: str) -> RunResult:
     try:
         info = run_episode(env, highway_section(scenario).seed)
         takeover, striker = env.takeover, env.striker
+        struck = dict(getattr(env, "struck", {}))
+        collisions = env.collisions() if takeover is not None else None
     finally:
         env.close()
     if takeover is None:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT}, None)
     ego = _columns(takeover)
-    # A striker vehicle's trajectory beside the ego's (trajectory_striker.parquet).
+    # A striker vehicle's trajectory beside the ego's (trajectory_striker.parquet), and each
+    # vehicle's struck (trajectory_vehicle_<n>.parquet).
     trajectories = {"ego": ego, "striker": _columns(striker.takeover)} if striker else {}
-    return RunResult(scenario, info["recovery"], ego, trajectories)
+    if struck:
+        trajectories = {"ego": ego, **trajectories}
+        trajectories.update({name: _columns(s.takeover) for name, s in struck.items()})
+    return RunResult(scenario, info["recovery"], ego, trajectories, collisions=collisions)
 
 
 def write_run(result: RunResult, folder: Path) -> None:

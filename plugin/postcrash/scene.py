@@ -35,6 +35,9 @@ _APPROACH_MPS = 1e-6  # slower than this along the normal is resting, not approa
 # Impulses on a pair this close after its last are one impact: bodies in contact touch again
 # at every sub-step while they slide on each other or swing round.
 MERGE_S = 0.5
+# An impact's crash pulse: its delta-V and injury risk are those of the impulses this soon
+# after its first (a car pushed on in a sustained contact is not in a crash pulse any more).
+PULSE_S = 0.2
 
 
 @dataclass
@@ -356,21 +359,27 @@ class Scene:
         """An impulse at time t (its ``resolve`` record): a new impact, or part of the pair's
         last one if that was at most MERGE_S ago. An impact's record keeps its first impulse
         (the states at its contact, and the velocities just after: ``check`` recomputes it)
-        and the totals of all its impulses: each vehicle's delta-V and PDOF from the summed
-        impulse, the injury risk from those, the energy lost."""
+        and the totals of its impulses: each vehicle's delta-V and PDOF from the impulses of
+        its crash pulse (PULSE_S from the first), the injury risk from those, the energy lost
+        by all, and the impulse of the sustained contact after the pulse."""
         self.impulses += 1
         pair = frozenset((record["vehicle_a"], record["vehicle_b"]))
         last = self._open.get(pair)
         if last is not None and t - last["end_s"] <= MERGE_S + 1e-9:
             flip = 1.0 if last["vehicle_a"] == record["vehicle_a"] else -1.0
-            last["total_impulse_x"] += flip * record["impulse_x"]
-            last["total_impulse_y"] += flip * record["impulse_y"]
             last["total_energy_loss_j"] += record["energy_loss_j"]
             last["impulses"] += 1
             last["end_s"] = t
-            _totals(last)
+            if t - last["time_s"] <= PULSE_S + 1e-9:
+                last["total_impulse_x"] += flip * record["impulse_x"]
+                last["total_impulse_y"] += flip * record["impulse_y"]
+                _totals(last)
+            else:  # sustained contact after the pulse
+                last["sustained_impulse_ns"] += math.hypot(record["impulse_x"],
+                                                           record["impulse_y"])
             return
         record.update({"time_s": t, "end_s": t, "impact": kind, "impulses": 1,
+                       "sustained_impulse_ns": 0.0,
                        "total_impulse_x": record["impulse_x"],
                        "total_impulse_y": record["impulse_y"],
                        "total_energy_loss_j": record["energy_loss_j"]})
@@ -406,3 +415,56 @@ def check(record: dict[str, object]) -> float:
                        record["contact_friction"])
     keys = [f"{n}_{v}_after" for n in ("a", "b") for v in ("vx", "vy", "wz")]
     return max(abs(again[k] - record[k]) for k in keys)
+
+
+def impacts_summary(scene: Scene, ego: str) -> dict[str, object]:
+    """A run's impacts in brief (DESIGN §3.9): how many, the vehicles they involved, the
+    largest delta-V, and the expected number of occupants with MAIS 3+ injuries (one occupant
+    a vehicle, each at the risk of its largest-delta-V impact)."""
+    risk: dict[str, tuple[float, float]] = {}  # vehicle: (its largest delta-V, its risk)
+    for r in scene.records:
+        for name in ("a", "b"):
+            vid, dv = r[f"vehicle_{name}"], r[f"{name}_delta_v_mps"]
+            if vid not in risk or dv > risk[vid][0]:
+                risk[vid] = (dv, r[f"{name}_mais3_risk"])
+    involved = set(risk) | {ego}
+    return {
+        "impacts": len(scene.records),
+        "secondary_impacts": sum(r["impact"] == "secondary" for r in scene.records),
+        "impulses": scene.impulses,
+        "vehicles_involved": len(involved),
+        "max_delta_v_mps": max((dv for dv, _ in risk.values()), default=0.0),
+        "secondary_max_delta_v_mps": max(
+            (max(r["a_delta_v_mps"], r["b_delta_v_mps"]) for r in scene.records
+             if r["impact"] == "secondary"), default=None),
+        "expected_mais3_occupants": sum(p for _, p in risk.values()),
+        "max_penetration_m": max(scene.max_depth_m, default=0.0),
+        "collisions": [{k: r[k] for k in _BRIEF} for r in scene.records],
+    }
+
+
+_BRIEF = ("time_s", "impact", "vehicle_a", "vehicle_b", "closing_speed_mps", "contact",
+          "a_delta_v_mps", "a_pdof_deg", "a_mais3_risk", "b_delta_v_mps", "b_pdof_deg",
+          "b_mais3_risk", "total_energy_loss_j", "impulses")
+
+
+def primary_record(imp: impact.Impact, spec, x: float, y: float, psi: float,
+                   ego: impact.Body, ego_vid: str, striker_vid: str, length: float,
+                   width: float) -> dict[str, object]:
+    """The first impact, from a striker (DESIGN §3.7, ``spec`` its section), as every later one
+    is recorded: the same impulse, in the world frame, the ego's CG at (x, y) heading ψ."""
+    c, sn = math.cos(psi), math.sin(psi)
+
+    def world(b: impact.Body, vid: str, heading: float) -> HostBody:
+        return HostBody(vid, x + c * b.x - sn * b.y, y + sn * b.x + c * b.y, heading,
+                        c * b.vx - sn * b.vy, sn * b.vx + c * b.vy, b.wz, 0.0, 0.0, b.mass,
+                        b.iz)
+
+    where = impact.contact(spec.face, spec.offset_m, length, width)
+    (px, py), (nx, ny) = where.point, where.normal
+    touching = Touch(ego_vid, striker_vid, 0.0, (x + c * px - sn * py, y + sn * px + c * py),
+                     (c * nx - sn * ny, sn * nx + c * ny), imp.approach_mps)
+    _, record = resolve(world(ego, ego_vid, psi), world(
+        imp.striker_before, striker_vid, psi + math.radians(spec.heading_deg)), 0.0, touching,
+        spec.restitution, spec.contact_friction)
+    return record

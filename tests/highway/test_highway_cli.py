@@ -22,7 +22,10 @@ LANE_HALF_WIDTH_M = 2.0  # highway-env's lanes are 4 m wide
 
 @pytest.mark.parametrize("case", ["highway_case1", "highway_case2"])
 def test_run_pushes_the_ego_off_and_it_recovers(tmp_path, case):
-    r = run_cli("run", SCENARIOS / f"{case}.toml", "-o", tmp_path / "run")
+    """Without a car in its way (contacts off: highway_case1's ego otherwise runs into one;
+    tests/highway/test_contacts.py) the paper's law recovers the ego in highway-env."""
+    r = run_cli("run", SCENARIOS / f"{case}.toml", "-o", tmp_path / "run", "--set",
+                "contacts.enabled=false")
     assert r.returncode == 0, r.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     e_y = np.asarray(pq.read_table(tmp_path / "run" / "trajectory.parquet")
@@ -38,8 +41,11 @@ def test_video_shows_the_whole_episode(tmp_path):
     out = tmp_path / "out.mp4"
     # As on a server or in CI, without a session's XDG_RUNTIME_DIR: SDL would complain.
     env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    # Contacts off: the episode runs to its end (with them the ego hits a car and leaves
+    # the road).
     r = subprocess.run([sys.executable, "-m", "postcrash", "video", str(scenario), "-o",
-                        str(out)], capture_output=True, text=True, env=env, timeout=600)
+                        str(out), "--set", "contacts.enabled=false"], capture_output=True,
+                       text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""
     s = load_scenario(scenario)
@@ -54,7 +60,7 @@ def test_video_shows_the_whole_episode(tmp_path):
     assert min(spread) > 5.0  # a blank frame is one flat colour, std 0
     # The ego leaves its lane and comes back in the episode the video shows.
     run = tmp_path / "run"
-    assert run_cli("run", scenario, "-o", run).returncode == 0
+    assert run_cli("run", scenario, "-o", run, "--set", "contacts.enabled=false").returncode == 0
     e_y = pq.read_table(run / "trajectory.parquet").column("lateral_error").to_numpy()
     assert e_y.max() > LANE_HALF_WIDTH_M and abs(e_y[-1]) < 0.5
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.mp4")]

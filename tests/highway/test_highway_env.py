@@ -19,6 +19,8 @@ IDLE = 1  # highway-fast-v0's meta-action: keep lane and speed
 def make(render_mode=None, config=None, agent=False, **scenario):
     if agent:
         scenario["highway"] = {"action_mode": "agent"}
+    # These test the wrapper's interface, not contacts (tests/highway/test_contacts.py).
+    scenario.setdefault("contacts", {"enabled": False})
     return gym.make(ENV_ID, config=config or {}, render_mode=render_mode, **scenario)
 
 

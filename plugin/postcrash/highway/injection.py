@@ -73,6 +73,7 @@ from postcrash.scenario import (
     from_keywords,
     validate,
 )
+from postcrash.scene import Driven, HostBody, Scene, impacts_summary, primary_record
 from postcrash.takeover import EgoState, Takeover
 from postcrash.vehicle import VehicleParams
 
@@ -196,9 +197,16 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self.impact: impact.Impact | None = None
         self.striker: _Striker | None = None
         self.contacts = ContactLog()
+        c = self.scenario.contacts
+        self.scene = Scene(restitution=c.restitution, friction=c.friction,
+                           check_steps=max(1, round(0.01 / self.scenario.substep)),
+                           substep=self.scenario.substep)
+        self.struck: dict[str, _Striker] = {}  # the road's vehicles taken over at a contact
+        self._names = {id(v): f"vehicle_{i}" for i, v in enumerate(base.road.vehicles)}
         self.max_neighbour_decel_mps2 = 0.0
         self.status: str | None = None
         self._new_contacts = 0
+        self._counted = 0
         self._agent_action = np.zeros(2)
         ego, road = base.vehicle, base.road
         ego.__class__ = _recovering_vehicle(type(ego))
@@ -224,7 +232,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         terminated = self.status == STATUS_LEFT_ROAD
         truncated = base.steps >= self.end_frame and not terminated
         info = {**info, "takeover": self.takeover is not None,
-                "secondary_collisions": len(self.contacts.contacts),
+                "secondary_collisions": self._secondary_count(),
                 "env_terminated": bool(env_terminated), "env_truncated": bool(env_truncated)}
         if self.takeover is not None:
             if "crashed" in info:
@@ -289,7 +297,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         striker = self.striker
         # highway-env marks a colliding vehicle crashed and freezes it: the model drives on,
         # and the collision is recorded below.
-        for driven in [ego] + ([striker.vehicle] if striker is not None else []):
+        for driven in [ego] + ([striker.vehicle] if striker is not None else []) + [
+                s.vehicle for s in self.struck.values()]:
             driven.crashed = False
             driven.impact = None
         t = (base.steps + 1) * self.frame_s - self.impact_time
@@ -305,7 +314,12 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         before = len(self.contacts.contacts)
         exclude = {id(striker.vehicle)} if in_impact_contact else set()
         self.contacts.observe(t, ego_box, self._others(base, ego, exclude))
-        self._new_contacts += len(self.contacts.contacts) - before
+        if self.scenario.contacts.enabled:
+            count = self._secondary_count()
+            self._new_contacts += count - self._counted
+            self._counted = count
+        else:
+            self._new_contacts += len(self.contacts.contacts) - before
         if self.status is None and not _on_road(base.road, ego):
             self.status = STATUS_LEFT_ROAD
         if striker is not None:
@@ -340,6 +354,13 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                                        EgoState(vx=vx, vy=vy, wz=wz, x=x, y=y, psi=psi),
                                        self.reference)
         ego.postcrash_takeover = self.takeover
+        if self.impact is not None:
+            before = impact.Body(self._vehicle.m, self._vehicle.iz, 0.0, 0.0,
+                                 self.speed_before_impact, 0.0, 0.0)
+            other = self.striker.vehicle_id if self.striker is not None else "striker"
+            self.scene.impact(primary_record(self.impact, c.striker, x, y, psi, before,
+                                             self._name(ego), other, ego.LENGTH, ego.WIDTH),
+                              self.impact_time, kind="primary")
         if self.options.action_mode == "agent":
             self._apply_agent_action()
         ego.color = TAKEOVER_COLOR
@@ -352,6 +373,75 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             substep=sc.substep, log_interval=sc.log_interval, duration=sc.duration,
             reference=reference, thresholds=self._thresholds, min_speed=sc.model.min_speed,
             tyres=sc.model.tyres)
+
+    # --- every contact an impact (DESIGN §3.9) ----------------------------------------------
+
+    def _secondary_count(self) -> int:
+        """The ego's secondary collisions so far: its impacts after the first where contacts
+        are resolved, the overlaps counted otherwise."""
+        if not self.scenario.contacts.enabled or self.takeover is None:
+            return len(self.contacts.contacts)
+        name = self._name(_highway_env(self.env).vehicle)
+        return sum(r["impact"] == "secondary" and name in (r["vehicle_a"], r["vehicle_b"])
+                   for r in self.scene.records)
+
+    def _name(self, vehicle) -> str:
+        return self._names.setdefault(id(vehicle), f"vehicle_{len(self._names)}")
+
+    def _driven(self, base: AbstractEnv) -> list[tuple[str, Any, Takeover]]:
+        """The vehicles postcrash drives: the ego, a striker vehicle, those struck."""
+        found = [(self._name(base.vehicle), base.vehicle, self.takeover)]
+        if self.striker is not None:
+            found.append((self.striker.vehicle_id, self.striker.vehicle, self.striker.takeover))
+        found += [(name, s.vehicle, s.takeover) for name, s in self.struck.items()]
+        return found
+
+    def _scene_frame(self, base: AbstractEnv, dt: float) -> None:
+        """Before the road moves its vehicles: everything postcrash drives through the frame
+        together, every contact with the road's others an impact; each driven vehicle's own
+        step then writes its pose."""
+        if self.takeover is None or not self.scenario.contacts.enabled:
+            return
+        driven = self._driven(base)
+        self.scene.driven = {name: Driven(name, takeover, v.LENGTH, v.WIDTH)
+                             for name, v, takeover in driven}
+        ours = {id(v) for _, v, _ in driven}
+        radius = self.options.neighbour_radius
+        hosts = []
+        for v in base.road.vehicles:
+            if id(v) in ours or not any(np.linalg.norm(v.position - d.position) <= radius
+                                        for _, d, _ in driven):
+                continue
+            x, y, psi = from_highway(*v.position, v.heading)
+            speed = float(v.speed)
+            mass = StrikerSection.DEFAULT_MASS
+            hosts.append(HostBody(self._name(v), x, y, psi, speed * math.cos(psi),
+                                  speed * math.sin(psi), 0.0, v.LENGTH, v.WIDTH, mass,
+                                  mass * (v.LENGTH**2 + v.WIDTH**2) / 12.0))
+        now = base.steps * self.frame_s
+        self._frame_vehicles = {self._name(v): v for v in base.road.vehicles}
+        self._frame_base = base
+        self.scene.step(now, round(dt / self.scenario.substep), hosts, self._take_over)
+        for _, v, _ in self._driven(base):
+            v.postcrash_advanced = True
+
+    def _take_over(self, body: HostBody, t: float, state: EgoState) -> Driven:
+        """A vehicle of the road struck at time t: postcrash's from now on, from its state after
+        the impulse, under ``contacts.control``, along its own lane and route (highway-env's
+        crash handling would freeze it)."""
+        base, vehicle = self._frame_base, self._frame_vehicles[body.vid]
+        reference, _ = self._route_path(base, vehicle)
+        takeover = self._takeover(self._vehicle.with_overrides(m=body.mass, iz=body.iz),
+                                  self.scenario.contacts.control.spec(), state, reference)
+        self.struck[body.vid] = _Striker(vehicle=vehicle, takeover=takeover, where="struck",
+                                         vehicle_id=body.vid,
+                                         lane_at_impact=tuple(vehicle.lane_index),
+                                         speed_before_mps=float(vehicle.speed))
+        self.struck[body.vid].impact_time_s = t
+        vehicle.__class__ = _recovering_vehicle(type(vehicle))
+        vehicle.postcrash_takeover = takeover
+        vehicle.color = TAKEOVER_COLOR
+        return Driven(body.vid, takeover, vehicle.LENGTH, vehicle.WIDTH)
 
     # --- a striker (DESIGN §3.7) ------------------------------------------------------------------
 
@@ -538,7 +628,19 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             record["impact"] = self.impact.record()
         if self.striker is not None:
             record["striker"] = self.striker.metrics()
+        if self.scenario.contacts.enabled:
+            name = self._name(ego)
+            record.update(impacts_summary(self.scene, name))
+            record["vehicles"] = [{**s.metrics(), "impact_time_s": s.impact_time_s}
+                                  for s in self.struck.values()]
+            secondary = [r for r in self.scene.records if r["impact"] == "secondary"
+                         and name in (r["vehicle_a"], r["vehicle_b"])]
+            record["secondary_collisions"] = len(secondary)
         return record
+
+    def collisions(self) -> list[dict[str, object]] | None:
+        """Every impact of the episode, the first included (DESIGN §3.9)."""
+        return list(self.scene.records) if self.scenario.contacts.enabled else None
 
 
 class _Striker:
@@ -579,6 +681,7 @@ class _Striker:
             "length_m": v.LENGTH, "width_m": v.WIDTH,
             "speed_before_impact_mps": self.speed_before_mps,
             "lane_at_impact": list(self.lane_at_impact), "lane_at_end": list(v.lane_index),
+            "outcome": "left_road" if self.status == STATUS_LEFT_ROAD else "driving",
             **self.contacts.record(),
         })
         return record
@@ -590,8 +693,13 @@ def _pose(vehicle) -> tuple[float, float, float, float, float]:
 
 
 def _drive(vehicle, takeover: Takeover, dt: float) -> None:
-    """One frame of a vehicle postcrash drives, written back to highway-env."""
-    st = takeover.advance(dt)
+    """One frame of a vehicle postcrash drives, written back to highway-env (the scene has
+    advanced it already where contacts are resolved)."""
+    if getattr(vehicle, "postcrash_advanced", False):
+        vehicle.postcrash_advanced = False
+        st = takeover.state
+    else:
+        st = takeover.advance(dt)
     x, y, heading = to_highway(st.x, st.y, st.psi)
     vehicle.position = np.array([x, y])
     vehicle.heading = heading
@@ -680,6 +788,7 @@ def _recovering_road(cls: type) -> type:
             super(recovering, self).act()
 
         def step(self, dt):
+            self.postcrash._scene_frame(self.postcrash.env.unwrapped, dt)
             super(recovering, self).step(dt)
             self.postcrash._after_frame(self.postcrash.env.unwrapped)
 

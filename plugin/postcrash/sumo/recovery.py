@@ -29,7 +29,7 @@ from postcrash.errors import InputError
 from postcrash.impact import Impact
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, from_keywords
-from postcrash.scene import Driven, HostBody, Scene, Touch, resolve
+from postcrash.scene import Driven, HostBody, Scene, impacts_summary, primary_record
 from postcrash.sumo.frames import from_sumo, to_sumo
 from postcrash.sumo.route_path import route_path
 from postcrash.takeover import EgoState, Takeover
@@ -568,24 +568,9 @@ class Recovery(StepListener):
 
     def _record_primary(self, label: float, x: float, y: float, psi: float,
                         ego: impact.Body, striker: str, length: float, width: float) -> None:
-        """The first impact among the run's impacts (DESIGN §3.9): the same impulse, recorded
-        in the world frame as every later one."""
-        imp, c, sn = self.impact, math.cos(psi), math.sin(psi)
-        spec = self.event.striker
-
-        def world(b: impact.Body, vid: str, heading: float) -> HostBody:
-            return HostBody(vid, x + c * b.x - sn * b.y, y + sn * b.x + c * b.y, heading,
-                            c * b.vx - sn * b.vy, sn * b.vx + c * b.vy, b.wz, 0.0, 0.0,
-                            b.mass, b.iz)
-
-        where = impact.contact(spec.face, spec.offset_m, length, width)
-        (px, py), (nx, ny) = where.point, where.normal
-        touching = Touch(self.vehicle, striker, 0.0, (x + c * px - sn * py, y + sn * px + c * py),
-                         (c * nx - sn * ny, sn * nx + c * ny), imp.approach_mps)
-        _, record = resolve(world(ego, self.vehicle, psi), world(
-            imp.striker_before, striker, psi + math.radians(spec.heading_deg)), 0.0, touching,
-            spec.restitution, spec.contact_friction)
-        self.scene.impact(record, label, kind="primary")
+        self.scene.impact(primary_record(self.impact, self.event.striker, x, y, psi, ego,
+                                         self.vehicle, striker, length, width), label,
+                          kind="primary")
 
     def close(self) -> None:
         """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
@@ -720,37 +705,6 @@ def _recovery(sim, ego: str, time: float, keywords: dict[str, Any]) -> Recovery:
             "collision": {**collision, "vehicle": ego, "time": float(time)}}
     scenario = from_keywords(data, ATTACH, attached=True, step_length=dt)
     return Recovery(sim, scenario, scenario.collision, ATTACH)
-
-
-def impacts_summary(scene: Scene, ego: str) -> dict[str, object]:
-    """A run's impacts in brief (DESIGN §3.9): how many, the vehicles they involved, the
-    largest delta-V, and the expected number of occupants with MAIS 3+ injuries (one occupant
-    a vehicle, each at the risk of its largest-delta-V impact)."""
-    risk: dict[str, tuple[float, float]] = {}  # vehicle: (its largest delta-V, its risk)
-    for r in scene.records:
-        for name in ("a", "b"):
-            vid, dv = r[f"vehicle_{name}"], r[f"{name}_delta_v_mps"]
-            if vid not in risk or dv > risk[vid][0]:
-                risk[vid] = (dv, r[f"{name}_mais3_risk"])
-    involved = set(risk) | {ego}
-    return {
-        "impacts": len(scene.records),
-        "secondary_impacts": sum(r["impact"] == "secondary" for r in scene.records),
-        "impulses": scene.impulses,
-        "vehicles_involved": len(involved),
-        "max_delta_v_mps": max((dv for dv, _ in risk.values()), default=0.0),
-        "secondary_max_delta_v_mps": max(
-            (max(r["a_delta_v_mps"], r["b_delta_v_mps"]) for r in scene.records
-             if r["impact"] == "secondary"), default=None),
-        "expected_mais3_occupants": sum(p for _, p in risk.values()),
-        "max_penetration_m": max(scene.max_depth_m, default=0.0),
-        "collisions": [{k: r[k] for k in _BRIEF} for r in scene.records],
-    }
-
-
-_BRIEF = ("time_s", "impact", "vehicle_a", "vehicle_b", "closing_speed_mps", "contact",
-          "a_delta_v_mps", "a_pdof_deg", "a_mais3_risk", "b_delta_v_mps", "b_pdof_deg",
-          "b_mais3_risk", "total_energy_loss_j", "impulses")
 
 
 def _cg_to_front(scenario: Scenario, length: float) -> float:
