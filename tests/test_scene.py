@@ -124,3 +124,22 @@ def test_no_contact_possible_goes_in_whole_steps_bit_for_bit():
     for _ in range(50):
         split.takeover.advance_steps(10)
     assert (alone.takeover.save()[0] == split.takeover.save()[0]).all()
+
+
+def test_the_model_backend_records_its_one_impact_as_every_host_does(tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+
+    from .conftest import SCENARIOS, run_cli
+
+    r = run_cli("run", SCENARIOS / "side_impact.toml", "-o", tmp_path / "out", "--set",
+                "duration=1.0")
+    assert r.returncode == 0, r.stderr
+    (row,) = pq.read_table(tmp_path / "out" / "collisions.parquet").to_pylist()
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert row["impact"] == "primary" and (row["vehicle_a"], row["vehicle_b"]) == ("ego",
+                                                                                  "striker")
+    assert row["a_delta_v_mps"] == pytest.approx(m["impact"]["delta_v_mps"], rel=1e-12)
+    assert row["a_pdof_deg"] == pytest.approx(m["impact"]["pdof_deg"], rel=1e-12)
+    assert check(row) <= 1e-9

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from postcrash.control import ControlSpec
-from postcrash.impact import Impact
+from postcrash.impact import Body, Impact
 from postcrash.outputs import output_dir, write_json, write_records, write_table
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, model_impact
@@ -99,9 +99,26 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
     _advance(takeover, scenario, progress)
     metrics = takeover.metrics()
     struck = model_impact_of(scenario)
+    collisions = None
     if struck is not None:
         metrics["impact"] = struck.record()
-    return RunResult(scenario, metrics, _columns(takeover), control=takeover.control)
+        collisions = [_model_collision(scenario, struck)]
+    return RunResult(scenario, metrics, _columns(takeover), control=takeover.control,
+                     collisions=collisions)
+
+
+def _model_collision(scenario: Scenario, struck: Impact) -> dict[str, object]:
+    """The model backend's one impact as collisions.parquet records every impact (DESIGN
+    §3.9): the ego at the origin heading along x, the striker virtual."""
+    from postcrash.scene import Scene, primary_record
+
+    event = _event(scenario)
+    params = scenario.vehicle.params()
+    before = Body(params.m, params.iz, 0.0, 0.0, event.vx0, 0.0, 0.0)
+    scene = Scene()
+    scene.impact(primary_record(struck, event.striker, 0.0, 0.0, 0.0, before, "ego", "striker",
+                                *scenario.vehicle.dimensions()), 0.0, kind="primary")
+    return scene.records[0]
 
 
 # A model run of more sub-steps than this reports its progress (some seconds of RK4).
