@@ -28,23 +28,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from postcrash.scene import check
+from postcrash.scene import check, momentum
 
 MOMENTUM_TOLERANCE = 1e-9
 SOLVE_TOLERANCE = 1e-9
 PENETRATION_M = 0.15
-
-
-def momentum(r: dict, after: bool) -> tuple[float, float, float]:
-    s = "_after" if after else ""
-    px = py = lz = 0.0
-    for n in ("a", "b"):
-        m = r[f"{n}_mass_kg"]
-        vx, vy = r[f"{n}_vx{s}"], r[f"{n}_vy{s}"]
-        px += m * vx
-        py += m * vy
-        lz += r[f"{n}_iz"] * r[f"{n}_wz{s}"] + m * (r[f"{n}_x"] * vy - r[f"{n}_y"] * vx)
-    return px, py, lz
 
 
 def relative(before: float, after: float, scale: float) -> float:

@@ -8,7 +8,7 @@ import pytest
 from postcrash.control import ControlSpec
 from postcrash.geometry import corners, penetration
 from postcrash.path import ReferencePath
-from postcrash.scene import Driven, HostBody, Scene, check
+from postcrash.scene import Driven, HostBody, Scene, check, momentum
 from postcrash.takeover import EgoState, Takeover
 from postcrash.vehicle import PRESETS
 
@@ -79,21 +79,10 @@ def test_every_impact_conserves_momentum_gains_no_energy_and_is_solve_on_its_sta
     assert len(scene.records) >= 2
     for r in scene.records:
         ma, mb = r["a_mass_kg"], r["b_mass_kg"]
-        for axis in ("vx", "vy"):
-            before = ma * r[f"a_{axis}"] + mb * r[f"b_{axis}"]
-            after = ma * r[f"a_{axis}_after"] + mb * r[f"b_{axis}_after"]
+        (px0, py0, l0), (px1, py1, l1) = momentum(r), momentum(r, after=True)
+        for before, after in ((px0, px1), (py0, py1)):
             assert after == pytest.approx(before, rel=1e-9, abs=1e-9 * (ma + mb))
-
-        def angular(which, r=r):
-            suffix = "_after" if which else ""
-            total = 0.0
-            for n in ("a", "b"):
-                m = r[f"{n}_mass_kg"]
-                total += (r[f"{n}_iz"] * r[f"{n}_wz{suffix}"] + m * (
-                    r[f"{n}_x"] * r[f"{n}_vy{suffix}"] - r[f"{n}_y"] * r[f"{n}_vx{suffix}"]))
-            return total
-
-        assert angular(True) == pytest.approx(angular(False), rel=1e-9, abs=1e-6)
+        assert l1 == pytest.approx(l0, rel=1e-9, abs=1e-6)
         assert r["energy_loss_j"] >= -1e-9 * (ma + mb)
         assert check(r) <= 1e-9
         assert 0.0 <= r["a_mais3_risk"] <= 1.0 and r["a_delta_v_mps"] > 0.0

@@ -213,7 +213,6 @@ class Scene:
     _open: dict[frozenset, dict[str, object]] = field(default_factory=dict)
     _watched: set[str] = field(default_factory=set)
     max_depth_m: list[float] = field(default_factory=list)  # each host step's deepest overlap
-    deepest_pair: tuple | None = None
 
     def add(self, body: Driven) -> None:
         self.driven[body.vid] = body
@@ -350,9 +349,8 @@ class Scene:
         deepest = 0.0
         for a, b in pairs:
             found = penetration(_box(a, s), _box(b, s))
-            if found is not None and found[0] > deepest:
-                deepest = found[0]
-                self.deepest_pair = (a.vid, b.vid, isinstance(b, HostBody))
+            if found is not None:
+                deepest = max(deepest, found[0])
         return deepest
 
     def impact(self, record: dict[str, object], t: float, kind: str = "secondary") -> None:
@@ -397,6 +395,21 @@ def _totals(record: dict[str, object]) -> None:
         record[f"{name}_delta_v_mps"] = delta_v
         record[f"{name}_pdof_deg"] = pdof
         record[f"{name}_mais3_risk"] = mais3_risk(delta_v, pdof)
+
+
+def momentum(record: dict[str, object], after: bool = False) -> tuple[float, float, float]:
+    """The pair's linear momentum (x, y) and angular momentum about the world's origin, before
+    a record's first impulse or just after it: an impulse conserves all three."""
+    s = "_after" if after else ""
+    px = py = lz = 0.0
+    for n in ("a", "b"):
+        m = record[f"{n}_mass_kg"]
+        vx, vy = record[f"{n}_vx{s}"], record[f"{n}_vy{s}"]
+        px += m * vx
+        py += m * vy
+        lz += record[f"{n}_iz"] * record[f"{n}_wz{s}"] + m * (
+            record[f"{n}_x"] * vy - record[f"{n}_y"] * vx)
+    return px, py, lz
 
 
 def check(record: dict[str, object]) -> float:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -220,19 +221,25 @@ def test_a_killed_dask_worker_loses_no_run(tmp_path):
                 process.wait(timeout=30)
 
 
+def shrunk(path, name: str, runs: int):
+    """A shipped experiment at ``path`` with ``runs`` runs a grid point, its base by absolute
+    path, and two of its four controllers (none, feedback)."""
+    text = (SCENARIOS / "experiments" / f"{name}.toml").read_text()
+    text = re.sub(r"^runs = \d+$", f"runs = {runs}", text, flags=re.M)
+    text = re.sub(r'^base = "\.\./(.*)"$',
+                  lambda m: f'base = "{SCENARIOS / m[1]}"', text, flags=re.M)
+    path.write_text(text.replace('"control.kind" = {grid = ["none", "brake", "heuristic", '
+                                 '"feedback"]}', '"control.kind" = {grid = ["none", "feedback"]}'))
+    return path
+
+
 def test_side_impacts_vary_the_striker_per_run_and_report_against_delta_v(tmp_path):
     """Keys of a sub-section (collision.striker.*) vary run by run: each row's delta-V is its
     own impact's; the summary and a figure give recovery against delta-V per controller."""
     from postcrash.runner import model_impact_of
     from postcrash.scenario import validate
 
-    experiment = tmp_path / "side.toml"
-    source = REPO / "scenarios" / "experiments" / "side_impacts.toml"
-    text = source.read_text().replace("runs = 2000", "runs = 40").replace(
-        'base = "../side_impact.toml"', f'base = "{REPO / "scenarios" / "side_impact.toml"}"')
-    experiment.write_text(text.replace('"control.kind" = {grid = ["none", "brake", '
-                                       '"heuristic", "feedback"]}',
-                                       '"control.kind" = {grid = ["none", "feedback"]}'))
+    experiment = shrunk(tmp_path / "side.toml", "side_impacts", 40)
     r = run_cli("batch", experiment, "-o", tmp_path / "out", "--workers", "2")
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
@@ -262,16 +269,9 @@ def test_the_multi_event_experiment_records_every_impact_of_every_run(tmp_path):
     SUMO runs in each: libsumo must survive a run ending with vehicles postcrash moves): each
     row carries its impacts' records, which conserve momentum and are impact.solve's; the
     summary and a figure compare the controllers' multiple-event crashes."""
-    from postcrash.scene import check
+    from postcrash.scene import check, momentum
 
-    experiment = tmp_path / "multi.toml"
-    source = REPO / "scenarios" / "experiments" / "multi_event.toml"
-    text = source.read_text().replace("runs = 40", "runs = 3").replace(
-        'base = "../sumo_multi_event.toml"',
-        f'base = "{REPO / "scenarios" / "sumo_multi_event.toml"}"')
-    experiment.write_text(text.replace('"control.kind" = {grid = ["none", "brake", '
-                                       '"heuristic", "feedback"]}',
-                                       '"control.kind" = {grid = ["none", "feedback"]}'))
+    experiment = shrunk(tmp_path / "multi.toml", "multi_event", 3)
     r = run_cli("batch", experiment, "-o", tmp_path / "out", "--workers", "2")
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
@@ -283,10 +283,8 @@ def test_the_multi_event_experiment_records_every_impact_of_every_run(tmp_path):
         for rec in records:
             assert check(rec) <= 1e-9
             total = rec["a_mass_kg"] + rec["b_mass_kg"]
-            for axis in ("vx", "vy"):
-                before = rec["a_mass_kg"] * rec[f"a_{axis}"] + rec["b_mass_kg"] * rec[f"b_{axis}"]
-                after = (rec["a_mass_kg"] * rec[f"a_{axis}_after"]
-                         + rec["b_mass_kg"] * rec[f"b_{axis}_after"])
+            pairs = zip(momentum(rec), momentum(rec, after=True), strict=True)
+            for before, after in list(pairs)[:2]:
                 assert abs(after - before) <= 1e-9 * total * max(1.0, abs(before) / total)
             assert rec["total_energy_loss_j"] >= 0.0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())

@@ -8,7 +8,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from postcrash.scene import check
+from postcrash.scene import check, momentum
 
 from ..conftest import SCENARIOS, run_cli
 
@@ -31,10 +31,7 @@ def test_the_contact_is_an_impact_and_the_car_struck_is_taken_over(case1):
     assert "vehicle_0" in (first["vehicle_a"], first["vehicle_b"])
     assert first["closing_speed_mps"] > 1.0 and check(first) <= 1e-9
     total = first["a_mass_kg"] + first["b_mass_kg"]
-    for axis in ("vx", "vy"):
-        before = first["a_mass_kg"] * first[f"a_{axis}"] + first["b_mass_kg"] * first[f"b_{axis}"]
-        after = (first["a_mass_kg"] * first[f"a_{axis}_after"]
-                 + first["b_mass_kg"] * first[f"b_{axis}_after"])
+    for before, after in list(zip(momentum(first), momentum(first, after=True), strict=True))[:2]:
         assert abs(after - before) <= 1e-9 * total * max(1.0, abs(before) / total)
     # The struck car is postcrash's from its contact: it moves on, it is not frozen.
     (struck,) = m["vehicles"]

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from postcrash.geometry import corners, penetration
-from postcrash.scene import check
+from postcrash.scene import check, momentum
 from postcrash.sumo.frames import from_sumo, to_sumo
 
 from ..conftest import SCENARIOS, run_cli
@@ -51,9 +51,7 @@ def test_a_chain_of_impacts_each_resolved_and_recorded(pileup):
     for r in rows:
         assert check(r) <= 1e-9  # impact.solve on the states the record gives
         ma, mb = r["a_mass_kg"], r["b_mass_kg"]
-        for axis in ("vx", "vy"):
-            before = ma * r[f"a_{axis}"] + mb * r[f"b_{axis}"]
-            after = ma * r[f"a_{axis}_after"] + mb * r[f"b_{axis}_after"]
+        for before, after in list(zip(momentum(r), momentum(r, after=True), strict=True))[:2]:
             assert abs(after - before) <= 1e-9 * (ma + mb) * (1.0 + abs(before) / (ma + mb))
         assert r["total_energy_loss_j"] >= 0.0
         for name in ("a", "b"):
