@@ -170,6 +170,10 @@ class Takeover:
     def thresholds(self) -> Thresholds:
         return self._thresholds
 
+    @property
+    def reference(self) -> ReferencePath:
+        return self._reference
+
     def advance_steps(self, n: int) -> EgoState:
         """Integrate n sub-steps and return the state at their end (``advance`` by steps:
         the same kernel, so any split of a stretch gives the same states bit for bit)."""

@@ -8,6 +8,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from postcrash.geometry import corners, penetration
+from postcrash.highway.injection import _pose
+from postcrash.highway.run import idle_action, make_env
+from postcrash.scenario import load_scenario
 from postcrash.scene import check, momentum
 
 from ..conftest import SCENARIOS, run_cli
@@ -50,3 +54,43 @@ def test_without_contacts_the_vehicles_pass_through_as_before(tmp_path):
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert "impacts" not in m and m["secondary_collisions"] >= 1
     assert not (tmp_path / "out" / "collisions.parquet").exists()
+
+
+def test_a_wreck_is_held_as_a_static_obstacle_the_traffic_queues_behind():
+    """A car struck, not drivable at the end of its recovery, is held where it came to rest
+    (DESIGN §3.9): highway-env's traffic behind it in its lane stops or changes lanes round it;
+    nobody drives through it. The episode is stepped on past its end, as a user's loop may."""
+    scenario = load_scenario(SCENARIOS / "highway_multi_event.toml",
+                             ["duration=3.0", "highway.seed=1"])
+    env = make_env(scenario)
+    np.random.seed(1)
+    env.reset(seed=1)
+    road = env.unwrapped.road
+    held, behind, deepest = None, {}, 0.0
+    for _ in range(20):
+        env.step(idle_action(env))
+        wrecks = [s.vehicle for s in env.struck.values() if s.outcome == "stopped_on_road"]
+        if not wrecks:
+            continue
+        wreck = wrecks[0]
+        if held is None:
+            held = (wreck.position.copy(), wreck.heading, wreck.lane_index)
+        assert np.array_equal(wreck.position, held[0]) and wreck.heading == held[1]
+        assert wreck.speed == 0.0
+        for v in road.vehicles:
+            if v is wreck:
+                continue
+            touch = penetration(corners(*_pose(v)), corners(*_pose(wreck)))
+            deepest = max(deepest, touch[0] if touch else 0.0)
+            gap = held[0][0] - v.position[0]
+            if 0.0 < gap < 60.0 and v.lane_index == held[2]:
+                behind.setdefault(id(v), v)
+    assert held is not None, "no car struck came to rest on the road"
+    assert behind, "no traffic came up behind the wreck in its lane"
+    for v in behind.values():  # stopped behind it in its lane, or gone past in another
+        queued = v.lane_index == held[2] and v.position[0] < held[0][0] and abs(v.speed) < 0.5
+        passed = v.lane_index != held[2]
+        assert queued or passed, (v.lane_index, v.position, v.speed)
+    assert any(v.lane_index == held[2] for v in behind.values())  # a queue
+    assert any(v.lane_index != held[2] for v in behind.values())  # a lane change round it
+    assert deepest <= 0.15

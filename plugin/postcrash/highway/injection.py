@@ -73,7 +73,19 @@ from postcrash.scenario import (
     from_keywords,
     validate,
 )
-from postcrash.scene import Driven, HostBody, Scene, impacts_summary, primary_record
+from postcrash.scene import (
+    AT_REST_MPS,
+    OUTCOME_DRIVING,
+    OUTCOME_HANDED_BACK,
+    OUTCOME_LEFT_ROAD,
+    OUTCOME_STOPPED,
+    Driven,
+    HostBody,
+    Scene,
+    drivable_now,
+    impacts_summary,
+    primary_record,
+)
 from postcrash.takeover import EgoState, Takeover
 from postcrash.vehicle import VehicleParams
 
@@ -328,6 +340,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                                      self._others(base, striker.vehicle, exclude))
             if striker.status is None and not _on_road(base.road, striker.vehicle):
                 striker.status = STATUS_LEFT_ROAD
+        for run in self.struck.values():
+            if run.driving and run.status is None and not _on_road(base.road, run.vehicle):
+                run.status = STATUS_LEFT_ROAD
 
     def _others(self, base: AbstractEnv, vehicle, exclude: set[int]) -> list[tuple]:
         """The vehicles within neighbour_radius of ``vehicle`` but those in ``exclude`` (ids),
@@ -391,9 +406,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
     def _driven(self, base: AbstractEnv) -> list[tuple[str, Any, Takeover]]:
         """The vehicles postcrash drives: the ego, a striker vehicle, those struck."""
         found = [(self._name(base.vehicle), base.vehicle, self.takeover)]
-        if self.striker is not None:
+        if self.striker is not None and self.striker.driving:
             found.append((self.striker.vehicle_id, self.striker.vehicle, self.striker.takeover))
-        found += [(name, s.vehicle, s.takeover) for name, s in self.struck.items()]
+        found += [(name, s.vehicle, s.takeover) for name, s in self.struck.items() if s.driving]
         return found
 
     def _scene_frame(self, base: AbstractEnv, dt: float) -> None:
@@ -402,6 +417,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         step then writes its pose."""
         if self.takeover is None or not self.scenario.contacts.enabled:
             return
+        for other in ([self.striker] if self.striker is not None else []) + [
+                *self.struck.values()]:
+            other.settle()
         driven = self._driven(base)
         self.scene.driven = {name: Driven(name, takeover, v.LENGTH, v.WIDTH)
                              for name, v, takeover in driven}
@@ -414,10 +432,15 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                 continue
             x, y, psi = from_highway(*v.position, v.heading)
             speed = float(v.speed)
-            mass = StrikerSection.DEFAULT_MASS
-            hosts.append(HostBody(self._name(v), x, y, psi, speed * math.cos(psi),
-                                  speed * math.sin(psi), 0.0, v.LENGTH, v.WIDTH, mass,
-                                  mass * (v.LENGTH**2 + v.WIDTH**2) / 12.0))
+            name = self._name(v)
+            if name in self.struck:  # a wreck, or a car handed back: its own mass
+                params = self.struck[name].takeover.vehicle
+                mass, iz = params.m, params.iz
+            else:
+                mass = StrikerSection.DEFAULT_MASS
+                iz = mass * (v.LENGTH**2 + v.WIDTH**2) / 12.0
+            hosts.append(HostBody(name, x, y, psi, speed * math.cos(psi),
+                                  speed * math.sin(psi), 0.0, v.LENGTH, v.WIDTH, mass, iz))
         now = base.steps * self.frame_s
         self._frame_vehicles = {self._name(v): v for v in base.road.vehicles}
         self._frame_base = base
@@ -428,16 +451,23 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
     def _take_over(self, body: HostBody, t: float, state: EgoState) -> Driven:
         """A vehicle of the road struck at time t: postcrash's from now on, from its state after
         the impulse, under ``contacts.control``, along its own lane and route (highway-env's
-        crash handling would freeze it)."""
+        crash handling would freeze it); a wreck or a car handed back struck again is taken
+        over afresh."""
         base, vehicle = self._frame_base, self._frame_vehicles[body.vid]
         reference, _ = self._route_path(base, vehicle)
         takeover = self._takeover(self._vehicle.with_overrides(m=body.mass, iz=body.iz),
                                   self.scenario.contacts.control.spec(), state, reference)
-        self.struck[body.vid] = _Striker(vehicle=vehicle, takeover=takeover, where="struck",
-                                         vehicle_id=body.vid,
-                                         lane_at_impact=tuple(vehicle.lane_index),
-                                         speed_before_mps=float(vehicle.speed))
-        self.struck[body.vid].impact_time_s = t
+        old = self.struck.get(body.vid)
+        if old is None and self.striker is not None and self.striker.vehicle is vehicle:
+            old = self.striker
+        run = _Striker(vehicle=vehicle, takeover=takeover, where="struck", vehicle_id=body.vid,
+                       lane_at_impact=tuple(vehicle.lane_index),
+                       speed_before_mps=float(vehicle.speed))
+        run.impact_time_s = t
+        if old is not None:
+            run.earlier = [*old.earlier, old.metrics()]
+        self.struck[body.vid] = run
+        vehicle.postcrash_held = False
         vehicle.__class__ = _recovering_vehicle(type(vehicle))
         vehicle.postcrash_takeover = takeover
         vehicle.color = TAKEOVER_COLOR
@@ -656,8 +686,33 @@ class _Striker:
         self.speed_before_mps = speed_before_mps
         self.contacts = ContactLog()
         self.status: str | None = None
+        self.driving = True  # postcrash drives it (not handed back, not held as a wreck)
+        self.outcome: str | None = None
+        self.earlier: list[dict[str, object]] = []  # its metrics before it was struck again
         self._impact_contact = True
         self._last_touch_s = 0.0
+
+    def settle(self) -> None:
+        """Before a frame, at the end of its recovery: a drivable vehicle is handed back to
+        highway-env (its own behaviour again); one that is not is driven on until it comes to
+        rest, then held there as a static obstacle, the road's traffic queueing behind it and
+        changing lanes round it (DESIGN §3.9)."""
+        if not self.driving or not self.takeover.finished:
+            return
+        v, st = self.vehicle, self.takeover.state
+        if not hasattr(self, "_recovered_at_end"):
+            self._recovered_at_end = bool(self.takeover.metrics()["recovered"])
+        if self._recovered_at_end or drivable_now(self.takeover):
+            self.driving, self.outcome = False, OUTCOME_HANDED_BACK
+            v.postcrash_takeover = None
+            if hasattr(v, "target_lane_index"):  # a ControlledVehicle steers to this lane
+                v.target_lane_index = v.lane_index
+        elif math.hypot(st.vx, st.vy) <= AT_REST_MPS:
+            self.driving = False
+            self.outcome = OUTCOME_LEFT_ROAD if self.status == STATUS_LEFT_ROAD \
+                else OUTCOME_STOPPED
+            v.postcrash_held = True
+            v.speed = 0.0
 
     def in_impact_contact(self, t: float, ego_pose: tuple) -> bool:
         """Whether the impact's own contact with the ego lasts at t: until the two have not
@@ -681,9 +736,12 @@ class _Striker:
             "length_m": v.LENGTH, "width_m": v.WIDTH,
             "speed_before_impact_mps": self.speed_before_mps,
             "lane_at_impact": list(self.lane_at_impact), "lane_at_end": list(v.lane_index),
-            "outcome": "left_road" if self.status == STATUS_LEFT_ROAD else "driving",
+            "outcome": self.outcome or (
+                OUTCOME_LEFT_ROAD if self.status == STATUS_LEFT_ROAD else OUTCOME_DRIVING),
             **self.contacts.record(),
         })
+        if self.earlier:
+            record["earlier"] = self.earlier
         return record
 
 
@@ -762,14 +820,17 @@ def _recovering_vehicle(cls: type) -> type:
                 super(recovering, self).act(action)
 
         def step(self, dt):
-            if self.postcrash_takeover is None:
+            if self.postcrash_held:  # a wreck: a static obstacle where it came to rest
+                self.speed, self.impact, self.crashed = 0.0, None, False
+            elif self.postcrash_takeover is None:
                 super(recovering, self).step(dt)
             else:
                 _drive(self, self.postcrash_takeover, dt)
 
         recovering = type(f"Recovering{cls.__name__}", (cls,),
                           {"act": act, "step": step, "postcrash_takeover": None,
-                           "_postcrash_driven": True, "__module__": __name__})
+                           "postcrash_held": False, "_postcrash_driven": True,
+                           "__module__": __name__})
         _VEHICLE_CLASSES[cls] = recovering
     return _VEHICLE_CLASSES[cls]
 

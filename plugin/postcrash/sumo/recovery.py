@@ -29,7 +29,19 @@ from postcrash.errors import InputError
 from postcrash.impact import Impact
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, from_keywords
-from postcrash.scene import Driven, HostBody, Scene, impacts_summary, primary_record
+from postcrash.scene import (
+    AT_REST_MPS,
+    OUTCOME_DRIVING,
+    OUTCOME_HANDED_BACK,
+    OUTCOME_LEFT_ROAD,
+    OUTCOME_STOPPED,
+    Driven,
+    HostBody,
+    Scene,
+    drivable_now,
+    impacts_summary,
+    primary_record,
+)
 from postcrash.sumo.frames import from_sumo, to_sumo
 from postcrash.sumo.route_path import route_path
 from postcrash.takeover import EgoState, Takeover
@@ -37,15 +49,7 @@ from postcrash.vehicle import VehicleParams
 
 STATUS_LEFT_ROAD = "left_road"
 STATUS_LEFT_NETWORK = "left_network"
-# What becomes of a vehicle postcrash drove, at the end (DESIGN §3.9).
-OUTCOME_HANDED_BACK = "handed_back"  # drivable: SUMO drives it again
-OUTCOME_STOPPED = "stopped_on_road"  # a wreck, held where it came to rest, on the road
-OUTCOME_LEFT_ROAD = "left_road"  # held where it came to rest, off the road
-OUTCOME_DRIVING = "driving"  # still postcrash's when the simulation ended
 OUTCOME_LEFT_NETWORK = "left_network"
-# A vehicle not drivable at the end of its recovery is driven on until it is this slow, then
-# held as a wreck (its driver, or the multi-collision brake, stops it).
-AT_REST_MPS = 10.0 / 3.6
 _UNBOUNDED_SPEED = 1e3  # m/s
 # The path reaches this far beyond where the ego would be at the end of the recovery at its
 # speed at the impact (a recovery law may speed it up).
@@ -215,7 +219,7 @@ class EgoRun:
         if not self.driving:
             return False
         if self.handback and self.takeover.finished:
-            if self._recovered() or self._drivable_now():
+            if self._recovered() or drivable_now(self.takeover):
                 self._hand_back()
                 return False
             st = self.takeover.state
@@ -229,15 +233,6 @@ class EgoRun:
         if not hasattr(self, "_recovered_at_end"):
             self._recovered_at_end = bool(self.takeover.metrics()["recovered"])
         return self._recovered_at_end
-
-    def _drivable_now(self) -> bool:
-        """Past its window, a vehicle driven on is drivable once it is inside the recovery's
-        thresholds on its path (a run's ``recovered`` asks that they hold too)."""
-        st, th = self.takeover.state, self.takeover.thresholds
-        e_y, e_psi = self.reference.errors([st.x], [st.y], [st.psi])
-        return (abs(float(e_y[0])) <= th.lateral_error_m
-                and abs(float(e_psi[0])) <= math.radians(th.heading_error_deg)
-                and abs(st.wz) <= th.yaw_rate_rad_s and st.vx > 0.0)
 
     def _hold(self) -> None:
         """A wreck: held at its pose, at rest, for the rest of the simulation; SUMO's traffic
