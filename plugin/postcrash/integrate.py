@@ -18,10 +18,13 @@ from numba import njit, prange
 
 from postcrash.control import layout as L
 from postcrash.control.kernel import inputs, update
-from postcrash.control.layout import D_ACT, NEXT_K
+from postcrash.control.layout import B_FL, B_FR, B_RL, B_RR, D_ACT, NEXT_K
 from postcrash.models import (
     MODEL_IDS,
     TYRE_IDS,
+    braked,
+    braked_kinematic,
+    braked_use,
     dynamic,
     kinematic,
     model_id,
@@ -79,11 +82,17 @@ def _turned(sin_psi, cos_psi, a):
 
 
 @njit(cache=True, inline="always")
-def _stage(kin, model, vx, vy, wz, sin_psi, cos_psi, d, f, p):
-    """Derivative of the six states at one RK4 stage; the kinematic model's vy, wz are algebraic."""
+def _stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
+    """Derivative of the six states at one RK4 stage; the kinematic model's vy, wz are algebraic.
+    With ``brakes`` (a compile-time constant) the wheel brakes b act too (DESIGN §3.10)."""
     if kin:
-        dvx, vy, wz = kinematic(vx, d, f, p)
+        if brakes:
+            dvx, vy, wz = braked_kinematic(vx, d, f, b, p)
+        else:
+            dvx, vy, wz = kinematic(vx, d, f, p)
         dvy, dwz = 0.0, 0.0
+    elif brakes:
+        dvx, dvy, dwz = braked(model, vx, vy, wz, d, f, b, p)
     else:
         dvx, dvy, dwz = dynamic(model, vx, vy, wz, d, f, p)
     dx, dy, dpsi = planar(vx, vy, wz, sin_psi, cos_psi)
@@ -91,28 +100,29 @@ def _stage(kin, model, vx, vy, wz, sin_psi, cos_psi, d, f, p):
 
 
 @njit(cache=True, inline="always")
-def _rk4(kin, model, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end, f_end,
-         floor):
-    """One classic RK4 step of length h, with the inputs at its start, middle and end.
+def _rk4(kin, model, brakes, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end, f_end,
+         b, floor):
+    """One classic RK4 step of length h, with the inputs at its start, middle and end (the
+    wheel brakes b held through it).
 
     Returns the new state and whether every stage stayed where the dynamic model holds at
     ``floor`` (``models.moving``).
     """
     half = 0.5 * h
     s1, c1 = math.sin(psi), math.cos(psi)
-    a1, b1, g1, u1, v1, w1 = _stage(kin, model, vx, vy, wz, s1, c1, d0, f0, p)
+    a1, b1, g1, u1, v1, w1 = _stage(kin, model, brakes, vx, vy, wz, s1, c1, d0, f0, b, p)
     vx2 = vx + half * a1
     s2, c2 = _turned(s1, c1, half * w1)
-    a2, b2, g2, u2, v2, w2 = _stage(kin, model, vx2, vy + half * b1, wz + half * g1, s2, c2,
-                                    d_half, f_half, p)
+    a2, b2, g2, u2, v2, w2 = _stage(kin, model, brakes, vx2, vy + half * b1, wz + half * g1,
+                                    s2, c2, d_half, f_half, b, p)
     vx3 = vx + half * a2
     s3, c3 = _turned(s1, c1, half * w2)
-    a3, b3, g3, u3, v3, w3 = _stage(kin, model, vx3, vy + half * b2, wz + half * g2, s3, c3,
-                                    d_half, f_half, p)
+    a3, b3, g3, u3, v3, w3 = _stage(kin, model, brakes, vx3, vy + half * b2, wz + half * g2,
+                                    s3, c3, d_half, f_half, b, p)
     vx4 = vx + h * a3
     s4, c4 = _turned(s1, c1, h * w3)
-    a4, b4, g4, u4, v4, w4 = _stage(kin, model, vx4, vy + h * b3, wz + h * g3, s4, c4,
-                                    d_end, f_end, p)
+    a4, b4, g4, u4, v4, w4 = _stage(kin, model, brakes, vx4, vy + h * b3, wz + h * g3, s4, c4,
+                                    d_end, f_end, b, p)
     sixth = h / 6.0
     nvx = vx + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     nvy = vy + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
@@ -144,9 +154,12 @@ def _ramp(d0, d_end, h, p):
 
 
 @njit(cache=True, forceinline=True)
-def _log_row(out, row, t, model, vx, vy, wz, x, y, psi, d, f, p, kin):
+def _log_row(out, row, t, model, brakes, vx, vy, wz, x, y, psi, d, f, b, p, kin):
     if kin:
         use, sliding, ay = 0.0, False, vx * wz  # the kinematic model's tyres do not slip
+    elif brakes:
+        use, sliding = braked_use(model, vx, vy, wz, d, f, b, p)
+        ay = braked(model, vx, vy, wz, d, f, b, p)[1] + vx * wz
     else:
         use, sliding = tyre_use(model, vx, vy, wz, d, f, p)
         ay = dynamic(model, vx, vy, wz, d, f, p)[1] + vx * wz
@@ -165,14 +178,22 @@ def _log_row(out, row, t, model, vx, vy, wz, x, y, psi, d, f, p, kin):
 
 
 @njit(cache=True, inline="always")
+def _brakes(brakes, cs):
+    """The wheel brakes the controller holds (none without ``brakes``)."""
+    if brakes:
+        return cs[B_FL], cs[B_FR], cs[B_RL], cs[B_RR]
+    return 0.0, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
 def _params(a):
     return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
-            a[13], a[14], a[15], a[16], a[17], a[18], a[19])
+            a[13], a[14], a[15], a[16], a[17], a[18], a[19], a[20])
 
 
 @njit(cache=True)
-def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps_per_log, out,
-             row):
+def _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_speed,
+             steps_per_log, out, row):
     """Advance ``state`` (vx, vy, wz, x, y, ψ; updated in place) by n RK4 steps from global
     step k0, logging into ``out[row:]`` after every step whose end is a multiple of
     steps_per_log.
@@ -180,7 +201,8 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
     ``c`` is the run's control record and ``cs`` its control state (updated in place, kept by
     the caller between calls); the controller is updated at every step its rate falls on, from
     the state there, and reads its errors from ``path`` (a path table). The vehicle's actuator
-    limits (in ``params``) bound whatever the controller commands.
+    limits (in ``params``) bound whatever the controller commands. With ``brakes`` (DESIGN
+    §3.10) the wheel brakes the controller sets in ``cs`` act from one update to the next.
     A step starting where the dynamic model does not hold (``models.moving``: vx below
     min_speed on linear tyres, the CG's speed below it on saturating ones), or one whose stages
     would leave it at half min_speed, is taken by the kinematic model (DESIGN §3.5): no stage
@@ -199,6 +221,7 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
     if k0 >= cs[NEXT_K]:
         update(kind, k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
     d, f = inputs(k0 * h, c, cs)
+    b = _brakes(brakes, cs)
     if limited:
         d, f = _actuate(d, f, p)
         if rate_limited:
@@ -215,9 +238,9 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
                 d_half, d_end = _ramp(d, d_end, h, p)
         ok = False
         if moving(model, vx, vy, min_speed):
-            nvx, nvy, nwz, nx, ny, npsi, inside = _rk4(False, model, vx, vy, wz, x, y, psi, h,
-                                                       p, d, f, d_half, f_half, d_end, f_end,
-                                                       floor)
+            nvx, nvy, nwz, nx, ny, npsi, inside = _rk4(False, model, brakes, vx, vy, wz, x, y,
+                                                       psi, h, p, d, f, d_half, f_half, d_end,
+                                                       f_end, b, floor)
             sound = (abs(nvx) < _BLOWUP_MPS and abs(nvy) < _BLOWUP_MPS
                      and abs(nwz) < _BLOWUP_RAD_S and math.isfinite(nx + ny + npsi))
             if inside and not sound:
@@ -226,8 +249,9 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
             ok = inside
         kin = not ok
         if kin:
-            nvx, nvy, nwz, nx, ny, npsi, _ = _rk4(True, model, vx, vy, wz, x, y, psi, h, p, d, f,
-                                                  d_half, f_half, d_end, f_end, floor)
+            nvx, nvy, nwz, nx, ny, npsi, _ = _rk4(True, model, brakes, vx, vy, wz, x, y, psi, h,
+                                                  p, d, f, d_half, f_half, d_end, f_end, b,
+                                                  floor)
             _, nvy, nwz = kinematic(nvx, d_end, f_end, p)
             if first_kinematic < 0:
                 first_kinematic = k
@@ -237,6 +261,7 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
             # An update at the step's end, from the state there: the log shows its inputs.
             update(kind, k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
             command, f_end = inputs((k + 1) * h, c, cs)
+            b = _brakes(brakes, cs)
             if limited:
                 command, f_end = _actuate(command, f_end, p)
             if not rate_limited:
@@ -244,7 +269,8 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
         d, f = d_end, f_end
         until_log -= 1
         if until_log == 0:
-            _log_row(out, row, (k + 1) * h, model, vx, vy, wz, x, y, psi, d, f, p, kin)
+            _log_row(out, row, (k + 1) * h, model, brakes, vx, vy, wz, x, y, psi, d, f, b, p,
+                     kin)
             row += 1
             until_log = steps_per_log
     state[0], state[1], state[2], state[3], state[4], state[5] = vx, vy, wz, x, y, psi
@@ -253,7 +279,7 @@ def _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed, steps
 
 
 @njit(cache=True)
-def _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, row):
+def _first_row(model, kind, brakes, state, k, h, params, c, cs, path, min_speed, out, row):
     """Write the log row of ``state`` at global step k (t = k·h), after the controller's update
     if one falls on k (the start of a run). A rate-limited steering starts at 0, as the car
     drove straight before the impact."""
@@ -266,13 +292,14 @@ def _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, ro
     if p[MAX_STEER_RATE] < math.inf:
         d = cs[D_ACT]
     kin = not moving(model, state[0], state[1], min_speed)
-    _log_row(out, row, k * h, model, state[0], state[1], state[2], state[3], state[4], state[5],
-             d, f, p, kin)
+    _log_row(out, row, k * h, model, brakes, state[0], state[1], state[2], state[3], state[4],
+             state[5], d, f, _brakes(brakes, cs), p, kin)
 
 
 class Kernel(NamedTuple):
-    """The kernels of one model and one control kind, compiled for them alone (their
-    signatures: those of the module's functions of the same names, less model and kind)."""
+    """The kernels of one model and one control kind, with or without wheel brakes, compiled
+    for them alone (their signatures: those of the module's functions of the same names, less
+    model and kind)."""
 
     run_steps: Callable
     log_state: Callable
@@ -280,39 +307,45 @@ class Kernel(NamedTuple):
 
 
 @functools.cache
-def kernel(model: int, kind: int) -> Kernel:
+def kernel(model: int, kind: int, brakes: bool = False) -> Kernel:
     """The kernels of kernel model number ``model`` (``models.model_id``) under control kind
-    ``kind`` (``control.layout.KIND_IDS``).
+    ``kind`` (``control.layout.KIND_IDS``), with the wheel brakes (DESIGN §3.10) or without.
 
-    Both are compile-time constants of these functions: a run compiles its model's equations,
-    its tyres and its controller, not every combination, and each function compiles on its
-    first call (numba caches each pair). The numbers are the same whatever compiles them, so
-    a run is the same bit for bit as the kernels that take model and kind at run time.
+    All three are compile-time constants of these functions: a run compiles its model's
+    equations, its tyres and its controller, not every combination, and each function compiles
+    on its first call (numba caches each). The numbers are the same whatever compiles them, so
+    a run is the same bit for bit as the kernels that take model and kind at run time; without
+    wheel brakes no brake term is compiled in at all.
     """
-    model, kind = int(model), int(kind)
+    model, kind, brakes = int(model), int(kind), bool(brakes)
     if model not in _MODEL_NUMBERS or kind not in L.KIND_IDS.values():
         raise ValueError(f"no kernel for model {model} and control kind {kind}")
 
     @njit(cache=True)
     def run_steps(state, k0, n, h, params, c, cs, path, min_speed, steps_per_log, out, row):
-        return _advance(model, kind, state, k0, n, h, params, c, cs, path, min_speed,
+        return _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_speed,
                         steps_per_log, out, row)
 
     @njit(cache=True)
     def log_state(state, k, h, params, c, cs, path, min_speed, out, row):
-        _first_row(model, kind, state, k, h, params, c, cs, path, min_speed, out, row)
+        _first_row(model, kind, brakes, state, k, h, params, c, cs, path, min_speed, out, row)
 
     @njit(cache=True, parallel=True, nogil=True)
     def batch(states, n, h, params, controls, cstates, path, min_speed, steps_per_log, out,
               first_kinematic, diverged):
         for r in prange(states.shape[0]):
-            _first_row(model, kind, states[r], 0, h, params[r], controls[r], cstates[r], path,
-                       min_speed[r], out[r], 0)
+            _first_row(model, kind, brakes, states[r], 0, h, params[r], controls[r], cstates[r],
+                       path, min_speed[r], out[r], 0)
             _, first_kinematic[r], diverged[r] = _advance(
-                model, kind, states[r], 0, n, h, params[r], controls[r], cstates[r], path,
-                min_speed[r], steps_per_log, out[r], 1)
+                model, kind, brakes, states[r], 0, n, h, params[r], controls[r], cstates[r],
+                path, min_speed[r], steps_per_log, out[r], 1)
 
     return Kernel(run_steps, log_state, batch)
+
+
+def _kernel_of(model, c) -> Kernel:
+    """The kernels of a run of kernel model ``model`` under the control record ``c``."""
+    return kernel(model, int(c[L.KIND]), c[L.WHEEL_BRAKES] != 0.0)
 
 
 def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_log, out, row):
@@ -320,15 +353,14 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
     step k0, logging into ``out[row:]``: ``_advance`` compiled for the model and for the kind
     of the control record ``c``. Returns (next free row, first global step taken kinematically
     or -1, the step that diverged or -1)."""
-    return kernel(model, int(c[L.KIND])).run_steps(state, k0, n, h, params, c, cs, path,
-                                                   min_speed, steps_per_log, out, row)
+    return _kernel_of(model, c).run_steps(state, k0, n, h, params, c, cs, path, min_speed,
+                                          steps_per_log, out, row)
 
 
 def log_state(state, k, h, model, params, c, cs, path, min_speed, out, row):
     """Write the log row of ``state`` at global step k (``_first_row``, compiled for the model
     and the kind of ``c``)."""
-    kernel(model, int(c[L.KIND])).log_state(state, k, h, params, c, cs, path, min_speed, out,
-                                            row)
+    _kernel_of(model, c).log_state(state, k, h, params, c, cs, path, min_speed, out, row)
 
 
 def integrate_batch(states, n, h, models, params, controls, cstates, path, min_speed,
@@ -340,20 +372,21 @@ def integrate_batch(states, n, h, models, params, controls, cstates, path, min_s
     states (N, 6) and cstates (N, N_CSTATE) are advanced in place; out (N, n // steps_per_log
     + 1, N_LOG) receives each run's log from t = 0; first_kinematic (N,) the first step taken
     kinematically, or -1; diverged (N,) the step that diverged, or -1 (the log ends before it).
-    Runs of one model and control kind go through that pair's kernel together.
+    Runs of one model, control kind and wheel braking go through that kernel together.
     """
     kinds = controls[:, L.KIND].astype(np.int64)
-    pairs = np.unique(np.stack([np.asarray(models, np.int64), kinds]), axis=1).T
-    if len(pairs) == 1:
-        kernel(*pairs[0]).batch(states, n, h, params, controls, cstates, path, min_speed,
-                                steps_per_log, out, first_kinematic, diverged)
+    brakes = (controls[:, L.WHEEL_BRAKES] != 0.0).astype(np.int64)
+    keys = np.unique(np.stack([np.asarray(models, np.int64), kinds, brakes]), axis=1).T
+    if len(keys) == 1:
+        kernel(*keys[0]).batch(states, n, h, params, controls, cstates, path, min_speed,
+                               steps_per_log, out, first_kinematic, diverged)
         return
-    for model, kind in pairs:
-        rows = np.flatnonzero((models == model) & (kinds == kind))
+    for model, kind, braking in keys:
+        rows = np.flatnonzero((models == model) & (kinds == kind) & (brakes == braking))
         s, cs, o = states[rows], cstates[rows], out[rows]
         fk, dv = first_kinematic[rows], diverged[rows]
-        kernel(model, kind).batch(s, n, h, params[rows], controls[rows], cs, path,
-                                  min_speed[rows], steps_per_log, o, fk, dv)
+        kernel(model, kind, braking).batch(s, n, h, params[rows], controls[rows], cs, path,
+                                           min_speed[rows], steps_per_log, o, fk, dv)
         states[rows], cstates[rows], out[rows] = s, cs, o
         first_kinematic[rows], diverged[rows] = fk, dv
 

@@ -25,6 +25,7 @@ from postcrash.vehicle import (
     LR,
     MU0,
     MU1,
+    TRACK,
     TYRE_C,
     TYRE_D,
     TYRE_E,
@@ -232,6 +233,125 @@ def saturating(tyres, reference, vx, vy, wz, d, f, p):
     sd, cd = sin_cos(d)
     fxf, fyf, fxr, fyr, _, _, _ = axle_forces(tyres, vx, vy, wz, sd, cd, f, p)
     return balance(reference, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p)
+
+
+@njit(cache=True, forceinline=True)
+def _wheels(f, b_l, b_r, u, turn, limit):
+    """An axle's two wheels under wheel brakes (DESIGN §3.10): the longitudinal force of each,
+    half the axle's tractive force f less its brake, each opposing its own wheel's motion
+    (``braking``: the left wheel moves at u − turn, the right at u + turn along itself) and
+    within its own friction circle ``limit``; and what the two circles leave for the axle's
+    lateral force."""
+    xl = braking(0.5 * f - b_l, u - turn)
+    xr = braking(0.5 * f - b_r, u + turn)
+    xl = min(max(xl, -limit), limit)
+    xr = min(max(xr, -limit), limit)
+    return xl, xr, (math.sqrt(max(limit * limit - xl * xl, 0.0))
+                    + math.sqrt(max(limit * limit - xr * xr, 0.0)))
+
+
+@njit(cache=True, forceinline=True)
+def _fiala_lateral(z, c, peak):
+    """Fiala's lateral force at slip z with the peak ``peak`` (``fiala``'s, its friction circle
+    given), and whether it slides."""
+    cz = c * z
+    if 3.0 * peak > abs(cz):
+        q = cz / (3.0 * peak)
+        return -cz * (1.0 - abs(q) + q * q / 3.0), False
+    return (-peak if z > 0.0 else peak), True
+
+
+@njit(cache=True, forceinline=True)
+def _pacejka_lateral(alpha, fz, d_y, p):
+    """The lateral Magic Formula at slip angle alpha with the peak d_y (``pacejka``'s, its
+    friction circle given; the cornering stiffness K·Fz kept), and whether it slides."""
+    if d_y <= 0.0:
+        return 0.0, True
+    b_y = p[TYRE_K] * fz / (p[TYRE_C] * d_y)
+    x = b_y * alpha
+    fy = d_y * math.sin(p[TYRE_C] * math.atan(x - p[TYRE_E] * (x - math.atan(x))))
+    return fy, abs(x) >= p[TYRE_X_PEAK]
+
+
+@njit(cache=True, forceinline=True)
+def braked_axle_forces(tyres, reference, vx, vy, wz, d, sd, cd, f, b, p):
+    """Each axle's (Fx, Fy) under the four wheel brakes b = (fl, fr, rl, rr) (N, each ≥ 0), the
+    yaw moment of their left/right split, the larger share of an axle's friction used and
+    whether an axle slides (DESIGN §3.10). Each wheel has its own friction circle, μ·Fz/2 of
+    its axle's static load (Pacejka's: times its peak factor); the axle's lateral force gets
+    what the two leave. The paper's linear tyres know no friction: they get the axle forces
+    and the moment alone, their lateral forces as their own model's."""
+    lf, lr = p[LF], p[LR]
+    wheelbase = lf + lr
+    weight = p[M] * p[G]
+    fzf, fzr = weight * lr / wheelbase, weight * lf / wheelbase
+    mu = p[FRICTION]
+    half = 0.5 * p[TRACK]
+    vf = vy + lf * wz
+    uf_w, vf_w = vx * cd + vf * sd, vf * cd - vx * sd  # the front patch in its wheel's frame
+    vr = vy - lr * wz
+    turn = wz * half
+    if tyres == LINEAR:
+        inf = math.inf
+        xfl, xfr, _ = _wheels(f, b[0], b[1], uf_w, turn * cd, inf)
+        xrl, xrr, _ = _wheels(f, b[2], b[3], vx, turn, inf)
+        if reference:
+            fyf = -2.0 * p[C_AF] * (math.atan2(vf, vx) - d)
+            fyr = -2.0 * p[C_AR] * math.atan2(vr, vx)
+        else:
+            fyf = -2.0 * p[C_AF] * (vf / vx - d)
+            fyr = -2.0 * p[C_AR] * vr / vx
+        sliding = False
+        use = max(math.hypot(xfl + xfr, fyf) / (mu * fzf),
+                  math.hypot(xrl + xrr, fyr) / (mu * fzr))
+    else:
+        scale = 1.0 if tyres == FIALA else p[TYRE_D]
+        lim_f, lim_r = scale * mu * fzf, scale * mu * fzr
+        xfl, xfr, cap_f = _wheels(f, b[0], b[1], uf_w, turn * cd, 0.5 * lim_f)
+        xrl, xrr, cap_r = _wheels(f, b[2], b[3], vx, turn, 0.5 * lim_r)
+        zf, zr = brush_slip(vf_w, uf_w), brush_slip(vr, vx)
+        if tyres == FIALA:
+            fyf, sf = _fiala_lateral(zf, 2.0 * p[C_AF], cap_f)
+            fyr, sr = _fiala_lateral(zr, 2.0 * p[C_AR], cap_r)
+        else:
+            fyf, sf = _pacejka_lateral(math.atan(zf), fzf, cap_f, p)
+            fyr, sr = _pacejka_lateral(math.atan(zr), fzr, cap_r, p)
+        sliding = sf or sr
+        use_f = math.hypot(xfl + xfr, fyf) / lim_f if lim_f > 0.0 else 1.0
+        use_r = math.hypot(xrl + xrr, fyr) / lim_r if lim_r > 0.0 else 1.0
+        use = max(use_f, use_r)
+    mz = half * ((xfr - xfl) * cd + (xrr - xrl))
+    return xfl + xfr, fyf, xrl + xrr, fyr, mz, use, sliding
+
+
+@njit(cache=True, forceinline=True)
+def braked(model, vx, vy, wz, d, f, b, p):
+    """(vx', vy', wz') of kernel model number ``model`` under wheel brakes b (DESIGN §3.10):
+    §3.6's balance with the braked axle forces, plus the brakes' yaw moment."""
+    sd, cd = sin_cos(d)
+    fxf, fyf, fxr, fyr, mz, _, _ = braked_axle_forces(
+        model // _BODIES, model % _BODIES == REFERENCE_3DOF, vx, vy, wz, d, sd, cd, f, b, p)
+    dvx, dvy, dwz = balance(model % _BODIES == REFERENCE_3DOF, vx, vy, wz, sd, cd, fxf, fyf,
+                            fxr, fyr, p)
+    return dvx, dvy, dwz + mz / p[IZ]
+
+
+@njit(cache=True, forceinline=True)
+def braked_use(model, vx, vy, wz, d, f, b, p):
+    """``tyre_use`` under wheel brakes b."""
+    sd, cd = sin_cos(d)
+    _, _, _, _, _, use, sliding = braked_axle_forces(
+        model // _BODIES, model % _BODIES == REFERENCE_3DOF, vx, vy, wz, d, sd, cd, f, b, p)
+    return use, sliding
+
+
+@njit(cache=True, forceinline=True)
+def braked_kinematic(vx, d, f, b, p):
+    """The kinematic model (``kinematic``) with the wheel brakes' force on its speed, each
+    opposing the motion and fading in near rest as ``braking`` does; no yaw moment (the tyres
+    do not slip)."""
+    dvx, vy, wz = kinematic(vx, d, f, p)
+    return dvx + braking(-(b[0] + b[1] + b[2] + b[3]), vx) / p[M], vy, wz
 
 
 @njit(cache=True, forceinline=True)

@@ -64,6 +64,7 @@ class VehicleSection(_Section):
     max_steer_rate_rad_s: Positive | None = None
     max_force_n: Positive | None = None  # N, tractive force F_xt
     max_brake_n: Positive | None = None  # N, braking force -F_xt
+    track_m: Positive | None = None  # m, track width: wheel brakes' yaw lever (DESIGN §3.10)
     length: Positive | None = None  # m, the body's (impacts, contacts); default the preset's
     width: Positive | None = None  # m
 
@@ -261,11 +262,16 @@ class ControlSection(_Section):
     tune_budget: Annotated[int, Field(gt=0)] = 1600  # tuned: model runs the search may take
     tune_seed: Annotated[int, Field(ge=0)] = 0  # tuned
     tune_substep: Positive = 0.01  # s, tuned: the search's RK4 step
+    # Each wheel braked on its own, ESC (DESIGN §3.10); default: on for feedback and brake.
+    wheel_brakes: bool | None = None
 
     @model_validator(mode="after")
     def _complete_and_ordered(self) -> ControlSection:
         if self.preset is not None and self.preset not in control.PRESETS:
             raise ValueError(f"preset|{self.preset!r}|one of {_names(control.PRESETS)}")
+        if self.wheel_brakes and self.kind not in control.WHEEL_BRAKING_KINDS:
+            raise ValueError(f"wheel_brakes|true|false for kind {self.kind!r} (the kinds that "
+                             f"brake single wheels: {', '.join(control.WHEEL_BRAKING_KINDS)})")
         if self.kind in ("none", "brake", "feedback"):
             return self
         if self.kind == "tuned" and self.preset is None:
@@ -301,7 +307,8 @@ class ControlSection(_Section):
             max_steer_rad=self.max_steer_rad, max_steer_rate_rad_s=self.max_steer_rate_rad_s,
             brake_decel_mps2=self.brake_decel_mps2, brake_until_mps=self.brake_until_mps,
             design_model=self.design_model, tune_budget=self.tune_budget,
-            tune_seed=self.tune_seed, tune_substep=self.tune_substep)
+            tune_seed=self.tune_seed, tune_substep=self.tune_substep,
+            wheel_brakes=self.wheel_brakes)
 
 
 class StrikerSection(_Section):

@@ -9,8 +9,8 @@ import numpy as np
 
 # Positions in the float64 parameter vector the compiled kernels read (see ``as_array``).
 (M, IZ, LF, LR, C_AF, C_AR, MU0, MU1, G, K_D, FRICTION, MAX_STEER, MAX_STEER_RATE, MAX_FORCE,
- MAX_BRAKE, TYRE_C, TYRE_D, TYRE_E, TYRE_K, TYRE_X_PEAK) = range(20)
-N_PARAMS = 20
+ MAX_BRAKE, TYRE_C, TYRE_D, TYRE_E, TYRE_K, TRACK, TYRE_X_PEAK) = range(21)
+N_PARAMS = 21
 
 # CommonRoad's tyre (its vehicles 1-3 share it): the lateral Magic Formula's coefficients,
 # taken from the commonroad-vehicle-models package (``parameters_tire.yaml``) at import.
@@ -61,9 +61,12 @@ class VehicleParams:
     tyre_d: float = float(_CR_TYRE.p_dy1)
     tyre_e: float = float(_CR_TYRE.p_ey1)
     tyre_k: float = float(_CR_TYRE.p_ky1)
+    # m, the distance between an axle's left and right wheels: the lever of a wheel brake's
+    # yaw moment (DESIGN §3.10). The paper gives none: a mid-size car's.
+    track_m: float = 1.5
 
     def as_tuple(self) -> tuple[float, ...]:
-        """The parameters in kernel order (M, IZ, ... TYRE_X_PEAK), as the models take them;
+        """The parameters in kernel order (M, IZ, ... TRACK, TYRE_X_PEAK), as the models take them;
         no limit is an infinite one."""
         values = [math.inf if getattr(self, f.name) is None else float(getattr(self, f.name))
                   for f in fields(self)]
@@ -107,7 +110,8 @@ def commonroad(number: int) -> VehicleParams:
         c_ar=stiffness * load_rear / 2.0, mu0=_PAPER_MU0, mu1=_PAPER_MU1, g=g, k_d=_PAPER_K_D,
         max_steer_rad=p.steering.max, max_steer_rate_rad_s=p.steering.v_max,
         max_force_n=axle_force, max_brake_n=axle_force, tyre_c=p.tire.p_cy1,
-        tyre_d=p.tire.p_dy1, tyre_e=p.tire.p_ey1, tyre_k=p.tire.p_ky1)
+        tyre_d=p.tire.p_dy1, tyre_e=p.tire.p_ey1, tyre_k=p.tire.p_ky1,
+        track_m=0.5 * (p.T_f + p.T_r))
 
 
 def commonroad_dimensions(number: int) -> tuple[float, float]:

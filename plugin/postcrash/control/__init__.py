@@ -37,6 +37,7 @@ __all__ = ["BRAKE", "EXTERNAL", "F_I", "FEEDBACK", "HEURISTIC", "KIND", "KIND_ID
            "N_CSTATE", "NONE", "PRESETS", "ControlSpec", "RecoveryLaw", "law", "pack", "pulse"]
 
 PREVIEW_S = 0.2  # curvature is read this far ahead of the car: the steering's lag
+WHEEL_BRAKING_KINDS = ("feedback", "brake")  # the kinds that may brake single wheels
 # The limits are applied a hair inside their values, so that a ramp at the limit, measured as
 # the finite difference of two logged floats, never reads above it by a rounding.
 _INSIDE = 1.0 - 1e-12
@@ -58,6 +59,15 @@ class ControlSpec:
     tune_budget: int = 1600  # tuned: runs of the model the search may take
     tune_seed: int = 0  # tuned: the search's seed
     tune_substep: float = 0.01  # s, tuned: the search's RK4 step
+    # Each wheel braked on its own, ESC (DESIGN §3.10): None is on for the kinds that brake
+    # the wheels (feedback, brake), off for the others.
+    wheel_brakes: bool | None = None
+
+    def brakes_wheels(self) -> bool:
+        """Whether this controller brakes single wheels."""
+        if self.wheel_brakes is None:
+            return self.kind in WHEEL_BRAKING_KINDS
+        return self.wheel_brakes
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -92,5 +102,7 @@ def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
         feedback.block(c, design, vehicle.as_tuple(), c[L.UPDATE_STEPS] * substep)
     elif kind == "brake":
         brake.block(c, spec.brake_decel_mps2, spec.brake_until_mps)
+    if kind in WHEEL_BRAKING_KINDS and spec.brakes_wheels():
+        c[L.WHEEL_BRAKES] = 1.0
     cs = np.zeros(N_CSTATE)
     return c, cs

@@ -1,10 +1,14 @@
 """The multi-collision brake of production cars: after a first impact (the airbag's trigger)
-it brakes at about 6 m/s² down to 10 km/h and does not steer. The industry's baseline."""
+it brakes at about 6 m/s² down to 10 km/h and does not steer. The industry's baseline. With
+wheel brakes (DESIGN §3.10) it brakes through ESC, as production cars do: the deceleration
+shared by the four wheels, and a yaw moment from braking one side harder that stops a spin
+(the driver's intent, with no steering, is straight on: a yaw rate of nought)."""
 
 from __future__ import annotations
 
 from numba import njit
 
+from postcrash.control import esc
 from postcrash.control import layout as L
 from postcrash.vehicle import K_D, M
 
@@ -19,8 +23,14 @@ def block(c, decel_mps2: float, until_mps: float) -> None:
 
 
 @njit(cache=True, forceinline=True)
-def update(c, cs, vx, p):
+def update(c, cs, vx, wz, p):
     """The force on each axle: the deceleration with the drag made up for (two driven axles),
     then, at the end speed, the force that holds it."""
     hold = 0.5 * p[K_D] * vx * vx
+    if c[L.WHEEL_BRAKES] != 0.0:
+        cs[L.F_U] = hold
+        braking = vx > c[UNTIL]
+        esc.brakes(cs, c[DECEL] if braking else 0.0, esc.moment(wz, 0.0, p) if braking else 0.0,
+                   p)
+        return
     cs[L.F_U] = hold - 0.5 * p[M] * c[DECEL] if vx > c[UNTIL] else hold

@@ -24,6 +24,7 @@ from numba import njit
 from scipy.linalg import expm, solve_discrete_are
 
 from postcrash import models
+from postcrash.control import esc
 from postcrash.control import layout as L
 from postcrash.track import curvature_at, project, wrap
 from postcrash.vehicle import (
@@ -46,7 +47,9 @@ ROWS, KV = L.BLOCK, L.BLOCK + 1
 # The tyres' envelope (inf for linear tyres, which have none): the front and rear axles' peak
 # slip, the yaw rate's bound times speed (μ·g), the errors the return to the path may act on.
 ZF_PEAK, ZR_PEAK, YAW_BOUND, EY_SAT, EPSI_SAT, K_YAW, AHEAD = range(L.BLOCK + 2, L.BLOCK + 9)
-TABLE = L.BLOCK + 9
+# With wheel brakes (``esc``): the sideslip's share of the yaw rate aimed at (1/s).
+ESC_BETA = L.BLOCK + 9
+TABLE = L.BLOCK + 10
 MAX_ROWS = (L.N_CONTROL - TABLE) // N_ROW
 SPEEDS_MPS = (1.0, 2.0, 3.0, 4.5, 6.5, 9.0, 12.5, 17.0, 23.0, 31.0, 42.0, 56.0, 75.0)
 SPEED_GAIN = 0.5  # 1/s: the speed error dies out in about 2 s
@@ -148,6 +151,7 @@ def block(c: np.ndarray, model: int, p: tuple, period_s: float) -> None:
     c[EY_SAT] = E_Y_SAT_M if saturating else math.inf
     c[EPSI_SAT] = E_PSI_SAT_RAD if saturating else math.inf
     c[K_YAW], c[AHEAD] = YAW_GAIN, PREDICT_S
+    c[ESC_BETA] = esc.BETA_GAIN
 
 
 @njit(cache=True, forceinline=True)
@@ -210,3 +214,13 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     rate = min(max((target - d_now) / period, -c[L.MAX_STEER_RATE]), c[L.MAX_STEER_RATE])
     cs[L.D_U], cs[L.RATE], cs[L.T_U] = d_now, rate, t
     cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)
+    if c[L.WHEEL_BRAKES] != 0.0:
+        # ESC (DESIGN §3.10): the yaw rate the path asks for (but a spin's part that turns
+        # the body toward its velocity), by braking single wheels where the steering alone does not
+        # hold it; no tractive force against the brakes. (Braking all four while unstable, as
+        # the multi-collision brake does, measured worse: 55-67 % recovered against 90 % on
+        # 200 side impacts, the same peak deviation.)
+        mz = esc.moment(wz, esc.target(wz, wz_path, c[ESC_BETA] * math.atan2(vy, abs(vx))), p)
+        esc.brakes(cs, 0.0, mz, p)
+        if mz != 0.0:
+            cs[L.F_U] = min(cs[L.F_U], 0.5 * p[K_D] * vx * vx)

@@ -53,7 +53,7 @@ def _feedback_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
 
 
 def _brake_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
-    brake.update(c, cs, vx, p)
+    brake.update(c, cs, vx, wz, p)
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
 
 
@@ -67,7 +67,7 @@ def _any_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     if kind == L.FEEDBACK:
         feedback.update(c, cs, k * h, h, vx, vy, wz, x, y, psi, p, path)
     elif kind == L.BRAKE:
-        brake.update(c, cs, vx, p)
+        brake.update(c, cs, vx, wz, p)
     elif kind == L.HEURISTIC and c[L.FEEDFORWARD] != 0.0:
         _feedforward(c, cs, vx, x, y, p, path)
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]

@@ -19,7 +19,8 @@ FEEDFORWARD = 4  # 1: add the steady-state steering for the path's curvature (he
 F_I = 5  # N, the holding force of the paper ("none", "heuristic", "external")
 VX_REF = 6  # m/s, the speed a closed-loop kind holds: the speed at the impact
 PREVIEW_S = 7  # s, curvature is read this far ahead at the current speed
-BLOCK = 8
+WHEEL_BRAKES = 8  # 1: the kind brakes each wheel on its own (DESIGN §3.10), the brakes below
+BLOCK = 9
 N_CONTROL = 160
 
 # The running state.
@@ -33,4 +34,7 @@ STEER_IN = 6  # rad, "external": the caller's steering
 FORCE_IN = 7  # N, "external": the caller's force on top of F_I
 NEXT_K = 8  # global sub-step of the next update
 D_ACT = 9  # rad, the steering the actuator gives (a state when its rate is limited)
-N_CSTATE = 10
+# N, the four wheel brakes (front left, front right, rear left, rear right) held until the next
+# update, with wheel brakes on.
+B_FL, B_FR, B_RL, B_RR = 10, 11, 12, 13
+N_CSTATE = 14
