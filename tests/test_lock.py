@@ -17,7 +17,8 @@ _spec.loader.exec_module(beyond_lock)
 
 def project_requirements() -> list[Requirement]:
     project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]
-    listed = project["dependencies"] + project["optional-dependencies"]["test"]
+    extras = project["optional-dependencies"]
+    listed = project["dependencies"] + extras["test"] + extras["docs"]
     return [Requirement(r) for r in listed]
 
 
