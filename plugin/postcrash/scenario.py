@@ -47,25 +47,59 @@ class _Section(BaseModel):
 
 
 class VehicleSection(_Section):
-    preset: str = "paper"
-    m: Positive | None = None
-    iz: Positive | None = None
-    lf: Positive | None = None
-    lr: Positive | None = None
-    c_af: Positive | None = None
-    c_ar: Positive | None = None
-    mu0: NonNegative | None = None
-    mu1: NonNegative | None = None
-    g: Positive | None = None
-    k_d: NonNegative | None = None
-    mass_scale: Positive = 1.0  # the mass (preset or m) times this: load variations
-    friction: Positive | None = None  # tyre-road friction coefficient (preset: 1.0)
-    max_steer_rad: Positive | None = None  # actuator limits; the paper's vehicle has none
-    max_steer_rate_rad_s: Positive | None = None
-    max_force_n: Positive | None = None  # N, tractive force F_xt
-    max_brake_n: Positive | None = None  # N, braking force -F_xt
-    length: Positive | None = None  # m, the body's (impacts, contacts); default the preset's
-    width: Positive | None = None  # m
+    """`[vehicle]`: the vehicle's parameters (a preset and overrides), its body and its
+    actuator limits (DESIGN §3.6)."""
+
+    preset: str = Field(
+        "paper", description=(
+            "The vehicle's parameters: `paper` (the paper's Table 1), "
+            '`commonroad_ford_escort`, `commonroad_bmw_320i` or `commonroad_vw_vanagon`; the '
+            'keys below override it.'))
+    m: Positive | None = Field(None, description="[kg] Mass (default: the preset's).")
+    iz: Positive | None = Field(
+        None, description="[kg·m²] Yaw moment of inertia (default: the preset's).")
+    lf: Positive | None = Field(
+        None, description="[m] CG to front axle (default: the preset's; the paper's 1.34).")
+    lr: Positive | None = Field(
+        None, description="[m] CG to rear axle (default: the preset's; the paper's 1.34).")
+    c_af: Positive | None = Field(
+        None, description="[N/rad] Front cornering stiffness, per tyre (default: the preset's).")
+    c_ar: Positive | None = Field(
+        None, description="[N/rad] Rear cornering stiffness, per tyre (default: the preset's).")
+    mu0: NonNegative | None = Field(
+        None, description=(
+            '[-] Rolling-friction constant μ0 of fr = (μ0 + μ1·vx²)·g (default: the '
+            "preset's)."))
+    mu1: NonNegative | None = Field(
+        None, description=(
+            "[s²/m²] Speed-dependent rolling-friction coefficient μ1 (default: the preset's)."))
+    g: Positive | None = Field(
+        None, description="[m/s²] Gravitational acceleration (default: the preset's).")
+    k_d: NonNegative | None = Field(
+        None, description=(
+            "[N·s²/m²] Lumped aerodynamic drag, F_air = K_d·vx² (default: the preset's)."))
+    mass_scale: Positive = Field(
+        1.0, description="[-] The mass (preset's or `m`) times this: load variations in a batch.")
+    friction: Positive | None = Field(
+        None, description=(
+            '[-] Tyre-road friction coefficient μ (dry 1.0, wet 0.5-0.7, snow 0.3, ice 0.1); '
+            "default the preset's, 1.0."))
+    max_steer_rad: Positive | None = Field(
+        None, description=(
+            "[rad] Actuator limit on |steering angle| (none: no limit, as the paper's "
+            'vehicle).'))
+    max_steer_rate_rad_s: Positive | None = Field(
+        None, description=(
+            '[rad/s] Actuator limit on |steering rate|; with it the steering angle is a '
+            'state, ramped each sub-step.'))
+    max_force_n: Positive | None = Field(
+        None, description='[N] Actuator limit on the tractive force F_xt.')
+    max_brake_n: Positive | None = Field(
+        None, description='[N] Actuator limit on the braking force −F_xt.')
+    length: Positive | None = Field(
+        None, description="[m] The body's length (impacts, contacts); default the preset's.")
+    width: Positive | None = Field(
+        None, description="[m] The body's width (impacts, contacts); default the preset's.")
 
     @model_validator(mode="after")
     def _known_preset(self) -> VehicleSection:
@@ -89,9 +123,20 @@ class VehicleSection(_Section):
 
 
 class ModelSection(_Section):
-    name: Literal["generalized", "reference_3dof"] = "generalized"
-    tyres: Literal["linear", "fiala", "pacejka"] = "linear"  # linear: the paper's (DESIGN §3.6)
-    min_speed: Positive = 1.0  # m/s; below it the kinematic model takes over (DESIGN §3.5)
+    """`[model]`: the body model (DESIGN §3.1, §3.3) and its tyres (§3.6)."""
+
+    name: Literal["generalized", "reference_3dof"] = Field(
+        "generalized", description=(
+            "The body model: `generalized` (the paper's eqs. 7-9) or `reference_3dof` "
+            "(MATLAB's Vehicle Body 3DOF single track)."))
+    tyres: Literal["linear", "fiala", "pacejka"] = Field(
+        "linear", description=(
+            "The tyres: `linear` (the paper's, bit for bit), `fiala` (brush tyre with a "
+            "friction circle) or `pacejka` (CommonRoad's lateral Magic Formula)."))
+    min_speed: Positive = Field(
+        1.0, description=(
+            "[m/s] Below this speed (the CG's on saturating tyres, vx on linear) the "
+            'kinematic model takes over.'))
 
 
 class SumoSection(_Section):
@@ -100,20 +145,43 @@ class SumoSection(_Section):
     (DESIGN §7). ``step``, ``begin``, ``end``, ``net_file`` and ``route_files`` are the
     values in effect."""
 
-    config: str | None = None  # .sumocfg, relative to the scenario file
-    network: str | None = None  # .net.xml, relative to the scenario file
-    routes: str | list[str] | None = None  # .rou.xml file(s), relative to the scenario file
-    step_length: Positive | None = None  # s; default: the config's, or 0.1 without one
-    lateral_resolution: Positive | None = None  # m, sublane model; default 0.8 without config
-    seed: Annotated[int, Field(ge=0)] | None = None  # default: the config's, or 42
-    scale: Positive | None = None  # SUMO's --scale: the routes' traffic times this
-    end: Positive | None = None  # s, simulation end; default: the config's, or 3600
-    args: list[str] = []  # further SUMO options, as on its command line
-    gui: bool = False  # sumo-gui through TraCI (needs a display)
-    interface: Literal["libsumo", "traci"] = "libsumo"
-    cg_to_front: Positive | None = None  # m, CG to front bumper; default half the length
-    neighbour_radius: Positive = 100.0  # m, vehicles this close to the ego are watched
-    ssm_range: Positive = 50.0  # m, SSM device range
+    config: str | None = Field(
+        None, description=(
+            'A `.sumocfg` of yours, relative to the scenario file: its network, routes, '
+            'additional files and options; the keys given here override it.'))
+    network: str | None = Field(
+        None, description=(
+            "A `.net.xml`, relative to the scenario file (or the config's `net-file`)."))
+    routes: str | list[str] | None = Field(
+        None, description=(
+            "A `.rou.xml`, or a list of them, relative to the scenario file (or the config's "
+            '`route-files`).'))
+    step_length: Positive | None = Field(
+        None, description="[s] SUMO's step; default the config's, or 0.1 without one.")
+    lateral_resolution: Positive | None = Field(
+        None, description=(
+            "[m] The sublane model's resolution, so neighbours see the ego's lateral offset; "
+            'default 0.8 without a config.'))
+    seed: Annotated[int, Field(ge=0)] | None = Field(
+        None, description="[-] SUMO's random seed; default the config's, or 42.")
+    scale: Positive | None = Field(
+        None, description="[-] SUMO's `--scale`: the routes' traffic times this.")
+    end: Positive | None = Field(
+        None, description="[s] Simulation end; default the config's, or 3600.")
+    args: list[str] = Field(
+        [], description=(
+            'Further SUMO options, as on its command line (`["--time-to-teleport", "-1"]`).'))
+    gui: bool = Field(False, description='Run sumo-gui through TraCI (needs a display).')
+    interface: Literal["libsumo", "traci"] = Field(
+        "libsumo", description=(
+            '`libsumo` (in-process, fast) or `traci` (a socket; what sumo-gui needs).'))
+    cg_to_front: Positive | None = Field(
+        None, description='[m] CG to front bumper of the struck vehicle; default half its length.')
+    neighbour_radius: Positive = Field(
+        100.0, description=(
+            '[m] Vehicles this close to the ego are watched (gaps, decelerations, contacts).'))
+    ssm_range: Positive = Field(
+        50.0, description="[m] Range of the struck vehicle's SSM device (TTC).")
     _effective: dict[str, Any] = PrivateAttr(default_factory=dict)
 
     @field_validator("network", "routes", "config")
@@ -237,30 +305,61 @@ class ControlSection(_Section):
     """The recovery controller (DESIGN §3.8); the law's fields are the paper's (heuristic, and
     tuned's starting point)."""
 
-    kind: Literal["heuristic", "none", "brake", "feedback", "tuned"] = "heuristic"
-    preset: str | None = None
-    k_dir: float | None = None
-    a1_deg: float | None = None
-    k1: float | None = None
-    tau0: NonNegative | None = None
-    tau1: NonNegative | None = None
-    tau2: NonNegative | None = None
-    tau3: NonNegative | None = None
-    a_c: float | None = None
-    tau_c1: NonNegative | None = None
-    tau_c2: NonNegative | None = None
-    f_i: float | None = None
-    feedforward: bool = True  # heuristic: plus the steady-state steering for the curvature
-    rate_hz: Positive = 100.0  # Hz, closed-loop update rate (a whole number of substeps)
-    max_steer_rad: Positive = 0.5  # feedback
-    max_steer_rate_rad_s: Positive = 0.6  # feedback
-    brake_decel_mps2: Positive = 6.0  # brake
-    brake_until_mps: NonNegative = 10.0 / 3.6  # brake: released at 10 km/h
-    # The model feedback's gains and tuned's law are designed on (default: the run's own).
-    design_model: Literal["generalized", "reference_3dof"] | None = None
-    tune_budget: Annotated[int, Field(gt=0)] = 1600  # tuned: model runs the search may take
-    tune_seed: Annotated[int, Field(ge=0)] = 0  # tuned
-    tune_substep: Positive = 0.01  # s, tuned: the search's RK4 step
+    kind: Literal["heuristic", "none", "brake", "feedback", "tuned"] = Field(
+        "heuristic", description=(
+            "The controller: `heuristic` (the paper's law), `none`, `brake`, `feedback` (LQR)"
+            " or `tuned` (the paper's law tuned at the impact)."))
+    preset: str | None = Field(
+        None, description=(
+            "A Table 2 preset of the paper's law (`paper-case1-generalized`, `paper-"
+            'case1-reference`, `paper-case2-generalized`, `paper-case2-reference`); the '
+            'fields below override it.'))
+    k_dir: float | None = Field(
+        None, description="[-] K_dir, the steering direction (+1 or −1) of the paper's law.")
+    a1_deg: float | None = Field(
+        None, description="[deg] A1, the first steering pulse's amplitude.")
+    k1: float | None = Field(
+        None, description="[-] K1: the second pulse's amplitude is A2 = K1·A1.")
+    tau0: NonNegative | None = Field(
+        None, description='[s] τ0, start of the first steering pulse (τ0 < τ1 ≤ τ2 < τ3).')
+    tau1: NonNegative | None = Field(None, description='[s] τ1, end of the first steering pulse.')
+    tau2: NonNegative | None = Field(
+        None, description='[s] τ2, start of the second steering pulse.')
+    tau3: NonNegative | None = Field(None, description='[s] τ3, end of the second steering pulse.')
+    a_c: float | None = Field(None, description="[N] A_c, the tractive-force pulse's amplitude.")
+    tau_c1: NonNegative | None = Field(
+        None, description='[s] τc1, start of the force pulse (τc1 < τc2).')
+    tau_c2: NonNegative | None = Field(None, description='[s] τc2, end of the force pulse.')
+    f_i: float | None = Field(
+        None, description=(
+            '[N] F_i, the holding force; default K_d·vx0²/2, which holds vx0 at zero '
+            'steering.'))
+    feedforward: bool = Field(
+        True, description=(
+            "Heuristic: add the steady-state steering δ = κ·(L + K_us·vx²) for the path's "
+            'curvature (zero on a straight path).'))
+    rate_hz: Positive = Field(
+        100.0, description='[Hz] Closed-loop update rate (a whole number of sub-steps).')
+    max_steer_rad: Positive = Field(
+        0.5, description='[rad] Feedback: the steering angle it commands at most.')
+    max_steer_rate_rad_s: Positive = Field(
+        0.6, description=(
+            "[rad/s] Feedback: the steering rate it commands at most (0.6, a driver's "
+            'fastest).'))
+    brake_decel_mps2: Positive = Field(
+        6.0, description='[m/s²] Brake: the deceleration of the multi-collision brake.')
+    brake_until_mps: NonNegative = Field(
+        10.0 / 3.6, description='[m/s] Brake: released at this speed (10 km/h).')
+    design_model: Literal["generalized", "reference_3dof"] | None = Field(
+        None, description=(
+            "The model the feedback's gains and tuned's law are designed on (`generalized` or"
+            " `reference_3dof`); default the run's own."))
+    tune_budget: Annotated[int, Field(gt=0)] = Field(
+        1600, description='[runs] Tuned: model runs the differential-evolution search may take.')
+    tune_seed: Annotated[int, Field(ge=0)] = Field(
+        0, description="[-] Tuned: the search's random seed.")
+    tune_substep: Positive = Field(
+        0.01, description="[s] Tuned: the search's RK4 step (must divide `duration`).")
 
     @model_validator(mode="after")
     def _complete_and_ordered(self) -> ControlSection:
@@ -308,22 +407,44 @@ class StrikerSection(_Section):
     """A striking vehicle (DESIGN §3.7), in the ego's body frame at the impact: the impact
     then follows from the two vehicles' motion by impulse and momentum."""
 
-    mass: Positive | None = None  # kg; default 1500, a host's striker its own (SUMO's vType)
-    iz: Positive | None = None  # kg·m²; default mass·(length² + width²)/12
-    length: Positive | None = None  # m; default 4.5, a host's striker its own
-    width: Positive | None = None  # m; default 1.8, a host's striker its own
-    speed: NonNegative | None = None  # m/s, its CG's; a host's striker its own by default
-    heading_deg: float = -90.0  # its direction of travel, CCW from the ego's forward axis
-    wz: float = 0.0  # rad/s
-    face: Literal["left", "right", "front", "rear"] = "left"  # the ego's face it hits
-    offset_m: float = 0.0  # along the face from its centre: + forward on a side, + left
-    restitution: Annotated[float, Field(ge=0, le=1)] = 0.1
-    contact_friction: NonNegative = 0.5
-    # A vehicle of the host as the striker (SUMO: its id; highway-env: "left", "right",
-    # "behind", the nearest one there), driven by postcrash after the impact under `control`;
-    # without one the striker is virtual: only the ego moves.
-    vehicle: str | None = None
-    control: ControlSection = ControlSection(kind="brake")
+    mass: Positive | None = Field(
+        None, description=(
+            "[kg] The striker's mass; default 1500, a host's striker its own (SUMO's vType "
+            '`mass`).'))
+    iz: Positive | None = Field(
+        None, description="[kg·m²] The striker's yaw inertia; default mass·(length² + width²)/12.")
+    length: Positive | None = Field(
+        None, description="[m] The striker's length; default 4.5, a host's striker its own.")
+    width: Positive | None = Field(
+        None, description="[m] The striker's width; default 1.8, a host's striker its own.")
+    speed: NonNegative | None = Field(
+        None, description=(
+            "[m/s] The striker's CG speed; needed for a virtual striker, a host's striker its"
+            ' own by default.'))
+    heading_deg: float = Field(
+        -90.0, description=(
+            "[deg] The striker's direction of travel, counter-clockwise from the ego's "
+            "forward axis: −90 comes from the ego's left."))
+    wz: float = Field(0.0, description="[rad/s] The striker's yaw rate.")
+    face: Literal["left", "right", "front", "rear"] = Field(
+        "left", description="The ego's face it hits: `left`, `right`, `front` or `rear`.")
+    offset_m: float = Field(
+        0.0, description=(
+            '[m] Where along that face, from its centre: + forward on a side, + left on the '
+            'front or rear.'))
+    restitution: Annotated[float, Field(ge=0, le=1)] = Field(
+        0.1, description='[-] Coefficient of restitution e along the contact normal, in [0, 1].')
+    contact_friction: NonNegative = Field(
+        0.5, description='[-] Coulomb friction μc between the two bodies.')
+    vehicle: str | None = Field(
+        None, description=(
+            'A vehicle of the host as the striker (SUMO: its id; highway-env: `left`, `right`'
+            ' or `behind`, the nearest one there), driven by postcrash after the impact; '
+            'none: a virtual striker, only the ego moves.'))
+    control: ControlSection = Field(
+        ControlSection(kind="brake"), description=(
+            "What drives a host's striker vehicle after the impact (a `[control]` section; "
+            'default `brake`).'))
 
     DEFAULT_MASS: typing.ClassVar[float] = 1500.0
     DEFAULT_LENGTH: typing.ClassVar[float] = 4.5
@@ -362,23 +483,46 @@ class ContactsSection(_Section):
     impulse and momentum (§3.7's rules), a host's vehicle struck taken over and driven under
     ``control``."""
 
-    enabled: bool = True  # false: later contacts are only counted (the vehicles pass through)
-    restitution: Annotated[float, Field(ge=0, le=1)] = 0.1  # e along the contact's normal
-    friction: NonNegative = 0.5  # μc between the bodies
-    # What drives a vehicle struck: the multi-collision brake, or "none" for a disabled car
-    # rolling out.
-    control: ControlSection = ControlSection(kind="brake")
+    enabled: bool = Field(
+        True, description=(
+            'Every contact after the first impact is an impact; false: later contacts are '
+            'only counted (the vehicles pass through).'))
+    restitution: Annotated[float, Field(ge=0, le=1)] = Field(
+        0.1, description="[-] Coefficient of restitution e along the contact's normal, in [0, 1].")
+    friction: NonNegative = Field(0.5, description='[-] Coulomb friction μc between the bodies.')
+    control: ControlSection = Field(
+        ControlSection(kind="brake"), description=(
+            'What drives a host vehicle struck (a `[control]` section): default the multi-'
+            'collision `brake`; `none` for a disabled car rolling out.'))
 
 
 class CollisionSection(_Section):
-    vx0: Positive = 30.0  # m/s, model backend; a host's ego brings its own speed
-    vy0: float = 0.0  # m/s, after the impact (or a striker makes the impact)
-    wz0: float = 0.0  # rad/s
-    time: NonNegative = 0.0  # s, host backends: simulation time of the impact
-    vehicle: str = "ego"  # host backends: the vehicle struck
-    enabled: bool = True  # false: the same scenario without the impact, as a baseline
-    handback: bool = True  # host backends: the host drives the ego again after `duration`
-    striker: StrikerSection | None = None  # the impact from a striking vehicle (DESIGN §3.7)
+    """`[collision]` (or each `[[collision]]`): the impact, as the state right after it or
+    from a striker (DESIGN §3.7), and in a host when and to which vehicle."""
+
+    vx0: Positive = Field(
+        30.0, description=(
+            "[m/s] Model backend: the ego's speed at the impact (a host's ego brings its "
+            'own).'))
+    vy0: float = Field(
+        0.0, description=(
+            '[m/s] Lateral speed after the impact, left positive (or a striker makes the '
+            'impact).'))
+    wz0: float = Field(
+        0.0, description='[rad/s] Yaw rate after the impact, counter-clockwise positive.')
+    time: NonNegative = Field(
+        0.0, description=(
+            "[s] Host backends: the simulation time of the impact (SUMO's clock; highway-env:"
+            ' since reset).'))
+    vehicle: str = Field("ego", description='Host backends: the id of the vehicle struck (SUMO).')
+    enabled: bool = Field(
+        True, description='False: the same scenario without the impact, as a baseline.')
+    handback: bool = Field(
+        True, description='Host backends: the host drives the vehicle again after `duration`.')
+    striker: StrikerSection | None = Field(
+        None, description=(
+            'The impact from a striking vehicle (a `[collision.striker]` section) instead of '
+            '`vy0`, `wz0`.'))
 
     @model_validator(mode="after")
     def _striker_or_state(self) -> CollisionSection:
@@ -392,10 +536,14 @@ class CollisionSection(_Section):
 
 
 class MetricsSection(_Section):
-    lateral_error_m: Positive = 0.5
-    heading_error_deg: Positive = 2.0
-    yaw_rate_rad_s: Positive = 0.05
-    hold_s: NonNegative = 2.0
+    """`[metrics]`: when a run counts as recovered (DESIGN §4)."""
+
+    lateral_error_m: Positive = Field(0.5, description='[m] Recovered: |e_y| at most this ...')
+    heading_error_deg: Positive = Field(2.0, description='[deg] ... |e_ψ| at most this ...')
+    yaw_rate_rad_s: Positive = Field(
+        0.05, description="[rad/s] ... and the yaw rate relative to the path's at most this ...")
+    hold_s: NonNegative = Field(
+        2.0, description='[s] ... from some time to the end of the run, held at least this long.')
 
     def thresholds(self) -> Thresholds:
         return Thresholds(**dict(self))
@@ -413,23 +561,50 @@ class HighwaySection(_Section):
     environment's own value (for the default ``highway-fast-v0``, postcrash's highway: see
     ``postcrash.highway.env``). The rest are ``CollisionInjection``'s options."""
 
-    env: str = "highway-fast-v0"  # a highway-env environment id
-    seed: Annotated[int, Field(ge=0)] = 0  # reset(seed=...): the traffic
-    lanes_count: Annotated[int, Field(ge=1)] | None = None
-    vehicles_count: Annotated[int, Field(ge=0)] | None = None
-    vehicles_density: Positive | None = None
-    simulation_frequency: Annotated[int, Field(ge=1)] | None = None  # Hz, a frame a video frame
-    policy_frequency: Annotated[int, Field(ge=1)] | None = None  # Hz
-    initial_lane_id: Annotated[int, Field(ge=0)] | None = None
-    config: dict[str, Any] = {}  # any other highway-env config key, passed on as it is
+    env: str = Field(
+        "highway-fast-v0", description=(
+            "A registered highway-env environment id (default: postcrash's highway on "
+            '`highway-fast-v0`).'))
+    seed: Annotated[int, Field(ge=0)] = Field(0, description='[-] `reset(seed=...)`: the traffic.')
+    lanes_count: Annotated[int, Field(ge=1)] | None = Field(
+        None, description="[-] highway-env's `lanes_count` (unset: the environment's own).")
+    vehicles_count: Annotated[int, Field(ge=0)] | None = Field(
+        None, description="[-] highway-env's `vehicles_count` (unset: the environment's own).")
+    vehicles_density: Positive | None = Field(
+        None, description="[-] highway-env's `vehicles_density` (unset: the environment's own).")
+    simulation_frequency: Annotated[int, Field(ge=1)] | None = Field(
+        None, description=(
+            "[Hz] highway-env's frame rate; a frame is a video frame (unset: the "
+            "environment's own)."))
+    policy_frequency: Annotated[int, Field(ge=1)] | None = Field(
+        None, description=(
+            "[Hz] highway-env's policy rate, a divisor of the frame rate (unset: the "
+            "environment's own)."))
+    initial_lane_id: Annotated[int, Field(ge=0)] | None = Field(
+        None, description=(
+            "[-] highway-env's `initial_lane_id`, the ego's lane at reset (unset: the "
+            "environment's own)."))
+    config: dict[str, Any] = Field(
+        {}, description='Any other highway-env config key, passed on as it is.')
     # The wrapper's options: the scene at reset (None: as the environment makes it) ...
-    ego_speed: Positive | None = None  # m/s, the ego's speed and target speed up to the impact
-    ego_clearance_m: Positive | None = None  # m of free lane ahead of the ego at reset
+    ego_speed: Positive | None = Field(
+        None, description=(
+            "[m/s] The ego's speed and target speed up to the impact (unset: as the "
+            'environment makes it).'))
+    ego_clearance_m: Positive | None = Field(
+        None, description=(
+            '[m] Free lane ahead of the ego at reset (unset: as the environment makes it).'))
     # ... and the recovery.
-    action_mode: Literal["heuristic", "agent"] = "heuristic"
-    steer_limit_deg: Positive = 2.0  # deg, agent mode: steering at action +-1
-    force_limit_n: Positive = 2000.0  # N, agent mode: force on top of F_i at action +-1
-    neighbour_radius: Positive = 100.0  # m, vehicles this close to the ego are watched
+    action_mode: Literal["heuristic", "agent"] = Field(
+        "heuristic", description=(
+            "`heuristic`: the environment's own actions, ignored after the impact; `agent`: a"
+            ' Box [-1, 1]² of (steering, force) after it.'))
+    steer_limit_deg: Positive = Field(
+        2.0, description='[deg] Agent mode: the steering at action ±1.')
+    force_limit_n: Positive = Field(
+        2000.0, description='[N] Agent mode: the force on top of F_i at action ±1.')
+    neighbour_radius: Positive = Field(
+        100.0, description='[m] Vehicles this close to the ego are watched.')
 
     @model_validator(mode="before")
     @classmethod
@@ -449,22 +624,42 @@ class HighwaySection(_Section):
 
 
 class Scenario(_Section):
-    name: str = "scenario"
-    backend: Literal["model", "sumo", "highway"] = "model"
-    duration: Positive = 20.0  # s of recovery after the collision
-    # s, RK4 step. Not given: 1 ms in the model backend (the paper's); in a host the longest of
-    # at most 1 ms that fits its step (_default_substep), 1 ms at SUMO's 0.1 s and at 10 Hz.
-    substep: Positive = DEFAULT_SUBSTEP_S
-    log_interval: Positive = 0.01  # s between trajectory rows
-    vehicle: VehicleSection = VehicleSection()
-    model: ModelSection = ModelSection()
-    # One impact, or a list of them ([[collision]]), one vehicle each.
-    collision: CollisionSection | list[CollisionSection] = CollisionSection()
-    control: ControlSection = ControlSection(preset="paper-case1-generalized")
-    metrics: MetricsSection = MetricsSection()
-    contacts: ContactsSection = ContactsSection()
-    sumo: SumoSection | None = None
-    highway: HighwaySection | None = None
+    """A scenario file: its top-level keys and its sections (DESIGN §5). ``load_scenario``
+    reads one from TOML; ``attach`` and ``CollisionInjection`` take the same keys as
+    keywords."""
+
+    name: str = Field("scenario", description="The run's name (default: the file's stem).")
+    backend: Literal["model", "sumo", "highway"] = Field(
+        "model", description=(
+            "`model` (the paper's set-up: no traffic, path Y = 0), `sumo` or `highway`."))
+    duration: Positive = Field(20.0, description='[s] Recovery after the collision.')
+    # Not given: a host's default is _default_substep's.
+    substep: Positive = Field(
+        DEFAULT_SUBSTEP_S, description=(
+            '[s] The RK4 step. Not given: 1 ms in the model backend; in a host the longest of'
+            ' at most 1 ms that divides its step, the log interval and the control period '
+            '(1/1200 s at 15 Hz).'))
+    log_interval: Positive = Field(
+        0.01, description='[s] Between trajectory rows (a whole number of sub-steps).')
+    vehicle: VehicleSection = Field(
+        VehicleSection(), description="The vehicle's parameters and actuator limits (`[vehicle]`).")
+    model: ModelSection = Field(ModelSection(), description='The body and tyre model (`[model]`).')
+    collision: CollisionSection | list[CollisionSection] = Field(
+        CollisionSection(), description=(
+            'One impact (`[collision]`) or several (`[[collision]]`, one vehicle each).'))
+    control: ControlSection = Field(
+        ControlSection(preset="paper-case1-generalized"), description=(
+            "The recovery controller (`[control]`); default the paper's Case 1 preset."))
+    metrics: MetricsSection = Field(
+        MetricsSection(), description='The recovery thresholds (`[metrics]`).')
+    contacts: ContactsSection = Field(
+        ContactsSection(), description='Every later contact (`[contacts]`).')
+    sumo: SumoSection | None = Field(
+        None, description='The SUMO simulation (`[sumo]`), for `backend = "sumo"`.')
+    highway: HighwaySection | None = Field(
+        None, description=(
+            'The highway-env environment and wrapper options (`[highway]`), for `backend = '
+            '"highway"`.'))
 
     def collisions(self) -> list[CollisionSection]:
         """The enabled impacts."""

@@ -23,13 +23,21 @@ Value = float | int | str | bool
 
 
 class Distribution(BaseModel):
+    """How one key of ``[vary]`` varies: exactly one of uniform, normal, choice, grid."""
+
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
 
-    uniform: list[float] | None = None  # [a, b]
-    normal: list[float] | None = None  # [mean, std]
-    clip: list[float] | None = None  # [lo, hi], with normal
-    choice: list[Value] | None = None
-    grid: list[Value] | None = None
+    uniform: list[float] | None = Field(
+        None, description='`[a, b]`: drawn uniformly between a and b.')
+    normal: list[float] | None = Field(
+        None, description='`[mean, std]`: drawn from a normal distribution.')
+    clip: list[float] | None = Field(
+        None, description='`[lo, hi]`: with `normal`, the draw clipped to this range.')
+    choice: list[Value] | None = Field(
+        None, description='A list of values, one drawn at random for each run.')
+    grid: list[Value] | None = Field(
+        None, description=(
+            'A list of values, each a grid point (grids combine as a cartesian product).'))
 
     @model_validator(mode="after")
     def _one_kind(self) -> Distribution:
@@ -80,14 +88,24 @@ def _pair(values: list[float], form: str) -> None:
 
 
 class ExperimentFile(BaseModel):
+    """An experiment file (``postcrash batch``): a base scenario and the keys to vary."""
+
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
 
-    base: str  # scenario file, relative to the experiment file or absolute
-    runs: int = Field(ge=1)  # samples at each grid point
-    seed: int = Field(ge=0)
-    vary: dict[str, Distribution] = {}
-    chunk_size: int = Field(default=250, ge=1)  # model backend: runs a kernel call
-    keep_runs: bool = False  # host backends: keep each run's folder under DIR/runs/
+    base: str = Field(
+        description='The base scenario file, relative to the experiment file or absolute.')
+    runs: int = Field(
+        ge=1, description='[runs] Samples at each grid point (one point when nothing is a grid).')
+    seed: int = Field(
+        ge=0, description=(
+            "[-] The experiment's seed: a run's values depend only on it and the run's place."))
+    vary: dict[str, Distribution] = Field(
+        {}, description=(
+            'Scenario keys (`"collision.vy0"`) and how each varies: a distribution table.'))
+    chunk_size: int = Field(
+        default=250, ge=1, description='[runs] Model backend: runs a kernel call.')
+    keep_runs: bool = Field(
+        False, description="Host backends: keep each run's folder under `DIR/runs/`.")
 
 
 @dataclass(frozen=True)
