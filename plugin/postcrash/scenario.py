@@ -971,6 +971,19 @@ def read_toml(path: Path) -> dict:
 
 
 def load_scenario(path: str | Path, sets: list[str] = ()) -> Scenario:
+    """Read and validate a scenario file (what ``postcrash run`` and ``postcrash check`` do).
+
+    Args:
+        path: The scenario file (TOML); relative file names in it are relative to it.
+        sets: ``section.key=value`` overrides, as ``--set`` gives them.
+
+    Returns:
+        The validated scenario.
+
+    Raises:
+        postcrash.errors.InputError: Naming the file, the key, the value and what was
+            expected.
+    """
     path = Path(path)
     data = read_toml(path)
     data.setdefault("name", path.stem)

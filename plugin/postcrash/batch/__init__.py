@@ -16,7 +16,28 @@ from postcrash.outputs import write_json
 
 def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = None,
               resume: bool = False) -> dict:
-    """Run an experiment into ``target``; returns its summary."""
+    """Run an experiment (what ``postcrash batch`` does).
+
+    Model-backend runs go in chunks through the parallel batch kernel, host-backend runs one
+    at a time in worker processes (or on Dask). Finished runs are written as they finish
+    (``target/parts/``), so an interrupted experiment resumes without drawing anything twice.
+
+    Args:
+        path: The experiment file (TOML).
+        target: The folder to write: ``results.parquet``, ``summary.json`` and the figures.
+        workers: numba threads (model backend) or worker processes (host backends), or the
+            processes of a local Dask cluster.
+        dask: A Dask scheduler's address (``tcp://HOST:PORT``), ``"local"`` for a
+            LocalCluster of ``workers`` processes, or None for no Dask.
+        resume: Finish an interrupted experiment in ``target`` rather than start afresh.
+
+    Returns:
+        The summary, as ``summary.json`` has it.
+
+    Raises:
+        postcrash.errors.InputError: A bad experiment (naming the file and the key), or
+            ``workers`` below 1.
+    """
     experiment = load_experiment(path)
     if "backend" in experiment.keys:
         raise InputError(f"{path}: vary.backend: expected a fixed backend (the base's)")

@@ -186,6 +186,18 @@ class Experiment:
 
 
 def load_experiment(path: str | Path) -> Experiment:
+    """Read and check an experiment file: its keys, its base scenario and each varied key
+    against the base.
+
+    Args:
+        path: The experiment file (TOML).
+
+    Returns:
+        The experiment, whose ``plan()`` lists every run.
+
+    Raises:
+        postcrash.errors.InputError: Naming the file, the key and what was expected.
+    """
     path = Path(path)
     data = read_toml(path)
     try:

@@ -96,15 +96,32 @@ _ENV_MAKING_KEYS = ("env", "seed", "config", *HIGHWAY_ENV_KEYS)
 
 
 class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
-    """``CollisionInjection(env, **scenario)``: the scenario file's keys as keywords, with the
+    """A collision injected into a highway-env environment, and the ego's recovery after it.
+
+    ``CollisionInjection(env, **scenario)``: the scenario file's keys as keywords, with the
     same names, defaults and validation (``duration=20.0`` of recovery after the impact,
     ``substep`` (default: the longest of at most 1 ms that divides the environment's frame,
     the log interval and the control period: 1 ms at 5 or 10 Hz, 1/1200 s at 15 Hz),
     ``log_interval``; sections as dicts: ``collision={"time": 5.0, "vy0": 2.0,
     "wz0": 0.1, "enabled": True}``, ``control={"kind": "feedback"}``, ``vehicle``, ``model``,
     ``metrics``, ``highway`` for the wrapper's options: action_mode, steer_limit_deg,
-    force_limit_n, neighbour_radius, ego_speed, ego_clearance_m). Bad keywords raise
-    ``postcrash.errors.InputError`` naming the key."""
+    force_limit_n, neighbour_radius, ego_speed, ego_clearance_m).
+
+    Until the impact the environment and its ego run exactly as without the wrapper; at the
+    frame of ``collision["time"]`` postcrash's model takes the ego over and drives it along
+    its lane and route while the environment's traffic reacts; the episode ends ``duration``
+    seconds later (truncated), or when the ego leaves the road (terminated). The observation
+    is ``{"env": the environment's own, "recovery": [e_y, e_psi, vy, wz]}``; at the end of
+    the episode ``info["recovery"]`` holds the run's metrics.
+
+    Args:
+        env: A highway-env environment with one controlled vehicle (``gymnasium.make(id)``).
+        **scenario: The scenario's keys (see the scenario key reference); ``highway`` holds
+            the wrapper's options, not the keys that make the environment.
+
+    Raises:
+        postcrash.errors.InputError: A bad keyword, naming the key.
+    """
 
     def __init__(self, env: gymnasium.Env, **scenario: Any) -> None:
         gymnasium.utils.RecordConstructorArgs.__init__(self, **scenario)

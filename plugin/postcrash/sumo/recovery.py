@@ -653,9 +653,8 @@ ATTACH = "postcrash.sumo.attach"
 
 def attach(sim, ego: str, time: float, **scenario: Any) -> Recovery:
     """Recover SUMO vehicle ``ego`` from an impact at simulation time ``time``, inside the
-    caller's own simulation loop: a ``traci.StepListener`` added to ``sim`` (the ``libsumo``
-    module, the ``traci`` module or a labelled TraCI connection), driven by the caller's
-    ``simulationStep()`` calls.
+    caller's own simulation loop: a ``traci.StepListener`` added to ``sim``, driven by the
+    caller's ``simulationStep()`` calls.
 
     Every other scenario key is a keyword with the names, defaults and validation of a
     scenario file: top-level keys as they are (``duration=20.0``; ``substep`` by default the
@@ -663,9 +662,28 @@ def attach(sim, ego: str, time: float, **scenario: Any) -> Recovery:
     control period: 1 ms at a step of whole milliseconds with their defaults), sections as dicts
     (``collision={"vy0": 2.0, "wz0": 0.1}``, ``control={"kind": "feedback"}``,
     ``vehicle={...}``, ``model={...}``, ``metrics={...}``, ``sumo={"cg_to_front": ...}``).
-    Bad keywords raise ``postcrash.errors.InputError`` naming the key; an impact time in the
-    past or off the simulation's steps too. A vehicle that is not there at ``time`` raises it
-    from that step's ``simulationStep()``.
+    While a recovery runs, step one step at a time (``simulationStep()`` without a target
+    time); several recoveries may run in one simulation, one ``attach`` each.
+
+    Args:
+        sim (module): The ``libsumo`` module, the ``traci`` module or a labelled TraCI connection
+            (``traci.getConnection(label)``), its simulation started with
+            ``--collision.action warn``.
+        ego: The SUMO id of the vehicle struck.
+        time: The impact's simulation time, s: a whole number of steps, not in the past.
+        **scenario: The scenario's keys (see the scenario key reference), but ``backend``,
+            ``name`` and ``collision``'s ``vehicle`` and ``time``.
+
+    Returns:
+        The recovery, already added to ``sim``'s step listeners: ``finished`` says when it
+        is over (handed back to SUMO, or the vehicle left the road), ``metrics()`` is the
+        record of ``metrics.json`` and ``trajectory()`` the columns of
+        ``trajectory.parquet``.
+
+    Raises:
+        postcrash.errors.InputError: A bad keyword (naming the key), or an impact time in the
+            past or off the simulation's steps; from that step's ``simulationStep()``, a
+            vehicle that is not there at ``time``.
     """
     recovery = _recovery(sim, ego, time, scenario)
     if sim.addStepListener(recovery) is None:
