@@ -1,0 +1,131 @@
+"""Make the documentation's figures (docs/figures/) from runs and experiments, not by hand.
+
+    python scripts/docs_figures.py [--only NAME ...]
+
+Each figure is the output of a postcrash command, copied into docs/figures/ and, above 300 KB,
+reduced to a palette PNG. The runs are small (a few minutes on one core in all): the paper's
+cases, two SUMO runs, and the controllers experiment without its `tuned` kind (whose
+2000 impacts take about 17 min at 0.5 s a run), on one worker. The figures' numbers go to
+docs/figures/figures.json, which the pages quote.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from PIL import Image
+
+REPO = Path(__file__).resolve().parent.parent
+FIGURES = REPO / "docs" / "figures"
+MAX_BYTES = 300_000
+
+# The controllers experiment (scenarios/experiments/controllers.toml) but its tuned kind: the
+# same 2000 impacts, drawn by the same seed, for the other four kinds.
+CONTROLLERS = """\
+base = "{base}"
+runs = 2000
+seed = 2024
+
+[vary]
+"collision.vy0" = {{uniform = [0.0, 20.0]}}
+"collision.wz0" = {{uniform = [-0.4, 0.4]}}
+"control.kind" = {{grid = ["none", "brake", "heuristic", "feedback"]}}
+"""
+
+# scenarios/experiments/side_impacts.toml with 250 impacts a kind instead of 2000.
+SIDE_IMPACTS_RUNS = 250
+
+
+def postcrash(*args: str) -> None:
+    command = [sys.executable, "-m", "postcrash", *map(str, args)]
+    print("$ postcrash", " ".join(map(str, args)), flush=True)
+    start = time.monotonic()
+    subprocess.run(command, check=True, cwd=REPO)
+    print(f"  {time.monotonic() - start:.0f} s", flush=True)
+
+
+def keep(source: Path, name: str) -> None:
+    """Copy a figure into docs/figures/, a palette PNG if it is too big."""
+    target = FIGURES / name
+    shutil.copyfile(source, target)
+    if target.stat().st_size > MAX_BYTES:
+        Image.open(target).convert("RGB").quantize(colors=128).save(target, optimize=True)
+    print(f"  docs/figures/{name}: {target.stat().st_size // 1000} KB", flush=True)
+
+
+def paper(tmp: Path, numbers: dict) -> None:
+    postcrash("paper", "-o", tmp / "paper")
+    keep(tmp / "paper" / "fig2_inputs.png", "paper_fig2_inputs.png")
+    for png in sorted((tmp / "paper").glob("fig*_case*_path.png")):
+        keep(png, f"paper_{png.name}")
+
+
+def sumo(tmp: Path, numbers: dict) -> None:
+    """The README's main job (the paper's law in traffic) and the feedback controller on a
+    .sumocfg of the user's (the TraCI-loop example's scenario)."""
+    for name in ("sumo_case1", "sumo_config"):
+        postcrash("run", f"scenarios/{name}.toml", "-o", tmp / name)
+        keep(tmp / name / "run.png", f"{name}_run.png")
+        metrics = json.loads((tmp / name / "metrics.json").read_text())
+        numbers[name] = {k: metrics[k] for k in ("recovered", "time_to_recovery_s",
+                                                 "peak_lateral_deviation_m",
+                                                 "secondary_collisions")}
+
+
+def controllers(tmp: Path, numbers: dict) -> None:
+    experiment = tmp / "controllers.toml"
+    base = REPO / "scenarios" / "paper_case2_generalized.toml"
+    experiment.write_text(CONTROLLERS.format(base=base.as_posix()))
+    postcrash("batch", experiment, "-o", tmp / "controllers", "--workers", "1")
+    keep(tmp / "controllers" / "recovered_fraction.png", "controllers_recovered_fraction.png")
+    keep(tmp / "controllers" / "recovery_map.png", "controllers_recovery_map.png")
+    numbers["controllers"] = groups(tmp / "controllers" / "summary.json")
+
+
+def side_impacts(tmp: Path, numbers: dict) -> None:
+    source = REPO / "scenarios" / "experiments" / "side_impacts.toml"
+    text = source.read_text(encoding="utf-8")
+    text = text.replace('base = "../side_impact.toml"',
+                        f'base = "{(REPO / "scenarios" / "side_impact.toml").as_posix()}"')
+    text = text.replace("runs = 2000", f"runs = {SIDE_IMPACTS_RUNS}")
+    experiment = tmp / "side_impacts.toml"
+    experiment.write_text(text)
+    postcrash("batch", experiment, "-o", tmp / "side_impacts", "--workers", "1")
+    keep(tmp / "side_impacts" / "recovery_by_delta_v.png", "side_impacts_by_delta_v.png")
+    numbers["side_impacts"] = groups(tmp / "side_impacts" / "summary.json")
+
+
+def groups(path: Path) -> dict:
+    """Each grid point's runs and recovered fraction, from a batch's summary.json."""
+    summary = json.loads(path.read_text())
+    return {", ".join(f"{v}" for v in g["point"].values()):
+            {"runs": g["runs"], "recovered_fraction": g["recovered_fraction"],
+             "time_to_recovery_p50_s": g["time_to_recovery_s"]["p50"]}
+            for g in summary["groups"]}
+
+
+STEPS = {"paper": paper, "sumo": sumo, "controllers": controllers, "side_impacts": side_impacts}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*", choices=list(STEPS), default=list(STEPS))
+    args = parser.parse_args()
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    record = FIGURES / "figures.json"
+    numbers = json.loads(record.read_text()) if record.exists() else {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.only:
+            STEPS[name](Path(tmp), numbers)
+            record.write_text(json.dumps(numbers, indent=1, sort_keys=True) + "\n")
+
+
+if __name__ == "__main__":
+    main()
