@@ -1,19 +1,10 @@
-"""The README's example of CollisionInjection runs as printed and prints what it says."""
+"""The README's example of CollisionInjection and the docs' striker example run as printed and
+print what they say."""
 
-import re
 import subprocess
 import sys
 
-from ..conftest import REPO
-
-SECTION = "## In your own highway-env environment"
-
-
-def readme_block(heading: str) -> tuple[str, str]:
-    """(the section under ``heading``, its first Python block) of the README."""
-    text = (REPO / "README.md").read_text(encoding="utf-8")
-    section = text[text.index(heading):]
-    return section, re.search(r"```python\n(.*?)```", section, re.S).group(1)
+from ..docs_blocks import HIGHWAY_EXAMPLE, STRIKER_EXAMPLE, section_block
 
 
 def run_as_printed(code: str, tmp_path) -> list[str]:
@@ -27,7 +18,7 @@ def run_as_printed(code: str, tmp_path) -> list[str]:
 
 
 def test_the_readme_example_runs_and_prints_what_it_says(tmp_path):
-    text, code = readme_block(SECTION)
+    text, code = section_block(*HIGHWAY_EXAMPLE)
     assert "CollisionInjection(" in code and 'gym.make("roundabout-v0")' in code
     lines = run_as_printed(code, tmp_path)
     assert lines[0].startswith("recovered: True after ")
@@ -37,8 +28,8 @@ def test_the_readme_example_runs_and_prints_what_it_says(tmp_path):
     assert f"`{lines[0]}`" in text
 
 
-def test_the_readme_striker_example_runs_and_prints_what_it_says(tmp_path):
-    section, code = readme_block("## highway-env\n")
+def test_the_docs_striker_example_runs_and_prints_what_it_says(tmp_path):
+    section, code = section_block(*STRIKER_EXAMPLE)
     assert '"striker"' in code and '"vehicle": "left"' in code
     lines = run_as_printed(code, tmp_path)
     assert len(lines) == 3 and lines[1].startswith("recovered: True after ")

@@ -18,16 +18,15 @@ from postcrash.errors import InputError
 from postcrash.sumo.host import binary
 
 from ..conftest import REPO, SCENARIOS, run_cli
+from ..docs_blocks import TRACI_EXAMPLE, section_block
 
 CONFIG = REPO / "networks" / "highway_3lane.sumocfg"
 IMPACT = 140.0
 
 
 def readme_example() -> str:
-    """The README's TraCI-loop example, as printed."""
-    text = (REPO / "README.md").read_text()
-    section = text[text.index("## In your own TraCI loop"):]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    """The README's TraCI-loop example, as printed (docs/sumo.md has the same)."""
+    return section_block(*TRACI_EXAMPLE)[1]
 
 
 def run_example(tmp_path, code: str) -> dict:
