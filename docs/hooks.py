@@ -36,21 +36,41 @@ def roots() -> dict[str, list[tuple[str, type[BaseModel]]]]:
             "experiment": [("", ExperimentFile)]}
 
 
-def sections(prefix: str, model: type[BaseModel],
-             seen: set[type[BaseModel]] | None = None) -> list[tuple[str, type[BaseModel]]]:
-    """``(table, model)`` for the model and every section within it, depth first; a section
-    class met again (``[control]`` under ``collision.striker``) is listed once, where first
-    met."""
-    seen = set() if seen is None else seen
-    seen.add(model)
-    found = [(prefix, model)]
+def sections(prefix: str, model: type[BaseModel]) -> list[tuple[str, type[BaseModel]]]:
+    """``(table, model)`` for the model and every section within it, each section under its
+    parent; a section class met more than once (``[control]``, also ``collision.striker.control``
+    and ``contacts.control``) is listed once, at its shallowest table."""
+    home: dict[type[BaseModel], str] = {model: prefix}
+    level = [(prefix, model)]
+    while level:  # breadth first: a class's first table is its shallowest
+        following = []
+        for table, section in level:
+            for sub_table, sub in subsections(table, section):
+                if sub not in home:
+                    home[sub] = sub_table
+                    following.append((sub_table, sub))
+        level = following
+
+    def walk(table: str, section: type[BaseModel]) -> list[tuple[str, type[BaseModel]]]:
+        found = [(table, section)]
+        for sub_table, sub in subsections(table, section):
+            if home[sub] == sub_table:
+                found += walk(sub_table, sub)
+        return found
+
+    return walk(prefix, model)
+
+
+def subsections(table: str, model: type[BaseModel]) -> list[tuple[str, type[BaseModel]]]:
+    """The sections a model's fields hold, with their tables."""
+    found = []
     for name, info in model.model_fields.items():
-        table = f"{prefix}.{name}" if prefix else name
+        sub_table = f"{table}.{name}" if table else name
         if typing.get_origin(info.annotation) is dict:
-            table += ".KEY"  # a table of sections, one a key: [vary] "collision.vy0" = {...}
-        for sub in section_models(info.annotation):
-            if sub not in seen:
-                found += sections(table, sub, seen)
+            sub_table += ".KEY"  # a table of sections, one a key: [vary] "collision.vy0" = {...}
+        for sub in section_models(info.annotation):  # a section or a list of it: once
+            if (sub_table, sub) not in found:
+                found.append((sub_table, sub))
     return found
 
 
