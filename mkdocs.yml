@@ -26,6 +26,8 @@ plugins:
           paths: [plugin]
           options:
             docstring_style: google
+            docstring_options:
+              returns_multiple_items: false
             show_root_heading: true
             show_source: false
             show_signature_annotations: true
