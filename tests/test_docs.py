@@ -153,3 +153,17 @@ def test_a_sh_block_runs(block, tmp_path):
                        capture_output=True, text=True, timeout=600, env={**os.environ,
                                                                          "PATH": path})
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_the_figures_are_small_and_shown():
+    """Every figure scripts/docs_figures.py made is on a page, and small."""
+    shown = " ".join(path.read_text(encoding="utf-8") for path in pages())
+    for png in (REPO / "docs" / "figures").glob("*.png"):
+        assert png.stat().st_size < 300_000, png.name
+        assert f"figures/{png.name}" in shown, png.name
+
+
+def test_troubleshooting_quotes_the_compile_message_as_printed():
+    from postcrash.cli import _COMPILING
+
+    assert _COMPILING in (REPO / "docs" / "troubleshooting.md").read_text(encoding="utf-8")
