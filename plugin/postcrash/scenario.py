@@ -372,6 +372,7 @@ class ControlSection(_Section):
             "sideslip stabilised by braking one side harder. Default: on for `feedback` and "
             "`brake`, off for the others (which cannot take it); `false` gives the runs "
             "without it, bit for bit."))
+
     @model_validator(mode="after")
     def _complete_and_ordered(self) -> ControlSection:
         if self.preset is not None and self.preset not in control.PRESETS:

@@ -1,0 +1,121 @@
+"""Wheel brakes (DESIGN §3.10): each wheel's brake on the single-track model, its yaw moment,
+each wheel's own friction circle; ESC in the feedback and brake kinds; off, the runs are those
+without it."""
+
+import math
+
+import numpy as np
+import pytest
+
+from postcrash import models
+from postcrash.errors import InputError
+from postcrash.runner import model_takeover
+from postcrash.scenario import validate
+from postcrash.vehicle import FRICTION, LF, LR, PRESETS, TRACK, G, M
+
+NO_BRAKES = (0.0, 0.0, 0.0, 0.0)
+P = PRESETS["paper"].as_tuple()
+MODELS = [models.model_id(body, tyres) for body in models.MODEL_IDS for tyres in models.TYRE_IDS]
+
+
+def states(n=50, seed=3):
+    """Moving cars: forwards at 5-40 m/s, sliding and turning, steered and pushed."""
+    rng = np.random.default_rng(seed)
+    return zip(rng.uniform(5, 40, n), rng.uniform(-3, 3, n), rng.uniform(-1, 1, n),
+               rng.uniform(-0.3, 0.3, n), rng.uniform(-2000, 2000, n), strict=True)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_without_brakes_the_braked_model_is_the_model(model):
+    for vx, vy, wz, d, f in states():
+        plain = models.dynamic(model, vx, vy, wz, d, f, P)
+        braked = models.braked(model, vx, vy, wz, d, f, NO_BRAKES, P)
+        assert braked == pytest.approx(plain, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_split_yaws_the_car_toward_the_braked_side_by_its_moment(model):
+    brake = 1500.0
+    for vx, vy, wz, d, f in states(20):
+        sd, cd = models.sin_cos(d)
+        body, tyres = model % 2, model // 2
+        left = models.braked_axle_forces(tyres, body == 1, vx, vy, wz, d, sd, cd, 0.0,
+                                         (brake, 0.0, brake, 0.0), P)
+        right = models.braked_axle_forces(tyres, body == 1, vx, vy, wz, d, sd, cd, 0.0,
+                                          (0.0, brake, 0.0, brake), P)
+        # Rolling forward well above the brakes' fade, within the friction: the moment is
+        # (track/2)·((B_fl − B_fr)·cos δ + (B_rl − B_rr)).
+        half = 0.5 * P[TRACK]
+        assert left[4] == pytest.approx(half * brake * (cd + 1.0), rel=1e-12)
+        assert right[4] == pytest.approx(-half * brake * (cd + 1.0), rel=1e-12)
+        assert left[0] == pytest.approx(-brake, rel=1e-12)  # the axle's longitudinal force
+        assert left[2] == pytest.approx(-brake, rel=1e-12)
+        yaw_left = models.braked(model, vx, vy, wz, d, 0.0, (brake, 0.0, brake, 0.0), P)[2]
+        yaw_right = models.braked(model, vx, vy, wz, d, 0.0, (0.0, brake, 0.0, brake), P)[2]
+        assert yaw_left > yaw_right
+
+
+def test_each_wheel_keeps_its_own_friction_circle():
+    """A front wheel braked to its whole circle leaves its axle the other wheel's half of the
+    lateral force; a brake beyond the circle gives no more than the circle."""
+    fiala = models.TYRE_IDS["fiala"]
+    fz = P[M] * P[G] * P[LR] / (P[LF] + P[LR])
+    wheel = 0.5 * P[FRICTION] * fz
+    sliding = (30.0, 10.0, 0.0, 0.0, 0.0, 1.0)  # vx, vy, wz, d, sin d, cos d: the axle slides
+    free = models.braked_axle_forces(fiala, False, *sliding, 0.0, NO_BRAKES, P)
+    full = models.braked_axle_forces(fiala, False, *sliding, 0.0, (wheel, 0.0, 0.0, 0.0), P)
+    over = models.braked_axle_forces(fiala, False, *sliding, 0.0, (5 * wheel, 0.0, 0.0, 0.0), P)
+    assert abs(free[1]) == pytest.approx(2 * wheel, rel=1e-12)
+    assert abs(full[1]) == pytest.approx(wheel, rel=1e-12) and full[0] == pytest.approx(-wheel)
+    assert over[:2] == full[:2]
+
+
+def test_a_brake_never_pushes_a_wheel_that_has_stopped():
+    for tyres in (models.TYRE_IDS["fiala"], models.TYRE_IDS["pacejka"]):
+        at_rest = models.braked_axle_forces(tyres, False, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+                                            (3000.0,) * 4, P)
+        assert at_rest[0] == 0.0 and at_rest[2] == 0.0 and at_rest[4] == 0.0
+
+
+def side_impact(kind, wheel_brakes, **collision):
+    return validate({"model": {"tyres": "fiala"}, "duration": 6.0,
+                     "vehicle": {"length": 4.5, "width": 1.8},
+                     "collision": {"vx0": 30.0, "striker": {
+                         "mass": 1500.0, "speed": 12.0, "heading_deg": -90.0, "face": "left",
+                         "offset_m": -1.0}, **collision},
+                     "control": {"kind": kind, "wheel_brakes": wheel_brakes}}, "t")
+
+
+@pytest.mark.parametrize("kind", ["brake", "feedback"])
+def test_esc_stops_the_spin_sooner(kind):
+    """A side impact behind the CG spins the car: braking single wheels takes the yaw rate down
+    faster than the steering and the tyres alone."""
+    tr = {}
+    for wb in (False, True):
+        takeover = model_takeover(side_impact(kind, wb))
+        takeover.advance(1.0)
+        tr[wb] = takeover.trajectory()
+    t = np.asarray(tr[True]["t"])
+    at = np.searchsorted(t, 0.5)
+    wz = {wb: abs(np.asarray(tr[wb]["wz"])[at]) for wb in tr}
+    assert abs(np.asarray(tr[True]["wz"])[0]) > 1.0  # it is a spin
+    assert wz[True] < wz[False]
+
+
+def test_the_default_is_on_for_the_kinds_that_brake_wheels_and_bad_input_says_so():
+    from postcrash.control import ControlSpec
+
+    assert ControlSpec(kind="feedback").brakes_wheels()
+    assert ControlSpec(kind="brake").brakes_wheels()
+    assert not ControlSpec(kind="heuristic").brakes_wheels()
+    assert not ControlSpec(kind="feedback", wheel_brakes=False).brakes_wheels()
+    with pytest.raises(InputError, match="control.wheel_brakes") as e:
+        validate({"control": {"kind": "heuristic", "preset": "paper-case1-generalized",
+                              "wheel_brakes": True}}, "t.toml")
+    assert "feedback" in str(e.value)
+
+
+def test_the_presets_bring_their_track():
+    assert PRESETS["paper"].track_m == 1.5
+    bmw = PRESETS["commonroad_bmw_320i"].track_m
+    assert 1.3 < bmw < 1.5 and not math.isclose(bmw, 1.5)
