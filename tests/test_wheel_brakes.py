@@ -36,7 +36,7 @@ def test_without_brakes_the_braked_model_is_the_model(model):
 @pytest.mark.parametrize("model", MODELS)
 def test_the_split_yaws_the_car_toward_the_braked_side_by_its_moment(model):
     brake = 1500.0
-    for vx, vy, wz, d, f in states(20):
+    for vx, vy, wz, d, _ in states(20):
         sd, cd = models.sin_cos(d)
         body, tyres = model % 2, model // 2
         left = models.braked_axle_forces(tyres, body == 1, vx, vy, wz, d, sd, cd, 0.0,

@@ -135,9 +135,32 @@ def test_a_terminal_line_a_group():
     assert lines[4] == (
         f"control.kind=heuristic, vehicle.preset=commonroad_bmw_320i: recovered "
         f"{100 * g['recovered_fraction']:.1f} % ({g['recovered']} of {g['finished']}), "
-        f"median time to recovery {g['time_to_recovery_s']['p50']:.1f} s"
+        f"median time to recovery {g['time_to_recovery_s']['p50']:.1f} s; peak deviation "
+        f"within half a lane {100 * g['peak_within']['half_lane']:.1f} %, a lane "
+        f"{100 * g['peak_within']['lane']:.1f} %, the road {100 * g['peak_within']['road']:.1f} %"
         + (f", {g['errors']} error" + ("s" if g["errors"] > 1 else "") if g["errors"] else ""))
     assert group_lines(summary(results())) == []
+
+
+def test_the_peak_deviation_within_half_a_lane_a_lane_and_the_road():
+    """Shares of the finished runs (DESIGN §4): the model backend's 3.5 m lane and its road,
+    1.5 lanes either side; a host's lane width and its road's edge where the runs give them."""
+    table = results()
+    rows = [r for r in table.to_pylist() if r["status"] != "error"]
+    peaks = np.array([r["peak_lateral_deviation_m"] for r in rows])
+    within = summary(table)["peak_within"]
+    assert within["lane_width_m"] == 3.5
+    for key, limit in (("half_lane", 1.75), ("lane", 3.5), ("road", 5.25)):
+        assert within[key] == pytest.approx(np.mean(peaks <= limit)), key
+    outcome = pa.array(["left_road" if i % 4 == 0 else "stopped_on_road"
+                        for i in range(table.num_rows)])
+    host = table.set_column(table.schema.get_field_index("outcome"), "outcome", outcome)
+    host = host.append_column("lane_width_m", pa.array([3.2] * table.num_rows))
+    rows = [r for r in host.to_pylist() if r["status"] != "error"]
+    within = summary(host)["peak_within"]
+    assert within["lane_width_m"] == 3.2
+    assert within["lane"] == pytest.approx(np.mean(peaks <= 3.2))
+    assert within["road"] == pytest.approx(np.mean([r["outcome"] != "left_road" for r in rows]))
 
 
 @pytest.mark.parametrize(("count", "total", "text"), [

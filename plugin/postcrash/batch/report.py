@@ -85,6 +85,7 @@ def _statistics(table: pa.Table) -> dict:
         else None,
         "time_to_recovery_s": _percentiles(_floats(recovered, "time_to_recovery_s")),
         "peak_lateral_deviation_m": _percentiles(peak),
+        "peak_within": _peak_within(finished, peak),
         "worst_run_id": finished["run_id"][worst].as_py() if worst is not None else None,
         "worst_peak_lateral_deviation_m": float(peak[worst]) if worst is not None else None,
         "statuses": {s["values"]: s["counts"] for s in sorted(statuses,
@@ -100,6 +101,34 @@ def _statistics(table: pa.Table) -> dict:
             values = values[np.isfinite(values)]
             result[name] = float(values.max()) if len(values) else None
     return result
+
+
+# The model backend has no road: its lane is a motorway's, its road a three-lane carriageway with
+# the ego in the middle lane (1.5 lanes to either edge).
+MODEL_LANE_WIDTH_M = 3.5
+_ROAD_LANES = 1.5
+
+
+def _peak_within(finished: pa.Table, peak: np.ndarray) -> dict:
+    """The shares of the runs whose peak lateral deviation stays within half a lane, a lane and
+    the road (DESIGN §4): the lane width a host gives (``lane_width_m``), the model backend's
+    otherwise; on a host's road, a run whose car left it did not stay within it."""
+    if "lane_width_m" in finished.column_names:
+        width = _floats(finished, "lane_width_m")
+        width = np.where(np.isfinite(width), width, MODEL_LANE_WIDTH_M)
+    else:
+        width = np.full(len(peak), MODEL_LANE_WIDTH_M)
+    if "outcome" in finished.column_names and finished["outcome"].null_count < len(peak):
+        outcome = finished["outcome"].to_pylist()
+        status = finished["status"].to_pylist()
+        on_road = np.array([o != "left_road" and s != "left_road"
+                            for o, s in zip(outcome, status, strict=True)])
+    else:
+        on_road = peak <= _ROAD_LANES * width
+    n = len(peak)
+    share = (lambda ok: float(np.count_nonzero(ok)) / n) if n else (lambda ok: None)
+    return {"half_lane": share(peak <= 0.5 * width), "lane": share(peak <= width),
+            "road": share(on_road), "lane_width_m": float(np.median(width)) if n else None}
 
 
 def _impacts(finished: pa.Table) -> dict:
@@ -177,6 +206,10 @@ def group_lines(result: dict) -> list[str]:
             f"{percent(group['recovered'], done)} % ({group['recovered']} of {done})" if done
             else "-")
         text += ", median time to recovery " + (f"{p50:.1f} s" if p50 is not None else "-")
+        within = group["peak_within"]
+        if within["lane"] is not None:
+            text += (f"; peak deviation within half a lane {100 * within['half_lane']:.1f} %, a "
+                     f"lane {100 * within['lane']:.1f} %, the road {100 * within['road']:.1f} %")
         if group["errors"]:
             text += f", {group['errors']} error" + ("s" if group["errors"] > 1 else "")
         lines.append(text)
