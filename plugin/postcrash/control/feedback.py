@@ -26,6 +26,7 @@ from scipy.linalg import expm, solve_discrete_are
 from postcrash import models
 from postcrash.control import esc
 from postcrash.control import layout as L
+from postcrash.path import PKAPPA, PS
 from postcrash.track import curvature_at, project, wrap
 from postcrash.vehicle import (
     C_AF,
@@ -113,6 +114,34 @@ def _table(model: int, p: tuple, period_s: float) -> np.ndarray:
         gains, steady = design(model, v, p, period_s)
         rows.append(np.concatenate([[v], gains, steady]))
     return np.array(rows)
+
+
+# Slow for the road ahead: the speed is held to what lets the tyres take the curvature ahead
+# with a lateral acceleration of at most LATERAL_SHARE·μ·g, braking for a curve at no more than
+# PLAN_SHARE·μ·g, reaching it; looked ahead over the braking distance and ROAD_PREVIEW_S more,
+# the speed followed at ROAD_GAIN while the road limits it.
+LATERAL_SHARE = 0.8
+PLAN_SHARE = 0.3
+ROAD_PREVIEW_S = 1.0
+ROAD_GAIN = 2.0  # 1/s
+
+
+@njit(cache=True, forceinline=True)
+def road_speed(path, i, station, speed, lateral, decel):
+    """The highest speed at ``station`` (on segment i) from which braking at ``decel`` meets
+    every vertex ahead at the speed its curvature allows, sqrt(lateral / |κ|); inf on a
+    straight path."""
+    n = path.shape[0]
+    reach = station + speed * ROAD_PREVIEW_S + speed * speed / (2.0 * decel)
+    best = math.inf
+    j = i
+    while j < n and path[j, PS] <= reach:
+        k = abs(path[j, PKAPPA])
+        if k > 0.0:
+            best = min(best, math.sqrt(lateral / k + 2.0 * decel * max(path[j, PS] - station,
+                                                                      0.0)))
+        j += 1
+    return best
 
 
 # Saturation-aware: the position errors the controller acts on are bounded, so that it asks
@@ -213,7 +242,15 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     target = min(max(target, -limit), limit)
     rate = min(max((target - d_now) / period, -c[L.MAX_STEER_RATE]), c[L.MAX_STEER_RATE])
     cs[L.D_U], cs[L.RATE], cs[L.T_U] = d_now, rate, t
-    cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)
+    mu_g = p[FRICTION] * p[G]
+    limit = road_speed(path, i, station, speed, LATERAL_SHARE * mu_g, PLAN_SHARE * mu_g)
+    if limit < c[L.VX_REF] and vx > limit:  # the road ahead asks to slow down
+        cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * max(
+            ROAD_GAIN * (limit - vx), -PLAN_SHARE * mu_g)
+    elif limit < c[L.VX_REF]:
+        cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (limit - vx)
+    else:
+        cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)
     if c[L.WHEEL_BRAKES] != 0.0:
         # ESC (DESIGN §3.10): the yaw rate the path asks for (but a spin's part that turns
         # the body toward its velocity), by braking single wheels where the steering alone does not
