@@ -52,7 +52,7 @@ def test_the_tyres_oppose_a_patch_moving_backwards_and_sideways(tyres):
     p = PRESETS["paper"].with_overrides(friction=1.0).as_tuple()
     model = models.model_id("generalized", tyres)
     fxf, fyf, fxr, fyr, _, _, sliding = models.axle_forces(
-        models.TYRE_IDS[tyres], -3.0, 2.0, 0.0, 0.0, 1.0, 0.0, p)
+        models.TYRE_IDS[tyres], True, -3.0, 2.0, 0.0, 0.0, 1.0, 0.0, p)
     assert fyf < 0.0 and fyr < 0.0 and sliding
     dvx, dvy, dwz = models.dynamic(model, -3.0, 2.0, 0.0, 0.0, 0.0, p)
     assert dvy < 0.0 and math.isfinite(dvx + dwz)
@@ -65,3 +65,19 @@ def test_linear_tyres_keep_the_papers_switch_by_vx():
     assert models.moving(models.model_id("generalized", "fiala"), 0.5, 15.0, 1.0)
     _, t = spun("generalized", tyres="linear", duration=1.0)
     assert t.metrics()["status"] == "low_speed"
+
+
+def test_a_spun_car_comes_to_rest_on_its_rolling_resistance():
+    """Issue 17's spin: vx0 = 0, vy0 = 15 m/s, wz0 = 4 rad/s, Fiala tyres, no control. It slides
+    at least the friction's bound, then rolls out on its wheels' rolling resistance (the paper's
+    term −m·fr·(cos d − 1) vanishes straight ahead and let it roll back at 2.8 m/s for ever),
+    and comes to rest; its kinetic energy never rises."""
+    sc, t = spun("generalized", "fiala", duration=40.0)
+    tr = t.trajectory()
+    vx, vy, wz = (np.asarray(tr[k]) for k in ("vx", "vy", "wz"))
+    p = sc.vehicle.params()
+    speed = np.hypot(vx, vy)
+    assert t.metrics()["peak_lateral_deviation_m"] >= 15.0**2 / (2.0 * 1.0 * G_PAPER)
+    assert speed[-1] < 0.01 and abs(wz[-1]) < 0.01
+    energy = 0.5 * p.m * (vx**2 + vy**2) + 0.5 * p.iz * wz**2
+    assert np.all(np.diff(energy) <= 1e-9 * energy[0])

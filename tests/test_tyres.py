@@ -73,7 +73,9 @@ def test_fiala_equals_linear_for_a_small_impact(model):
     lin, _ = trajectory(scenario(tyres="linear", **small))
     fia, _ = trajectory(scenario(tyres="fiala", **small))
     assert np.abs(lin["y"] - fia["y"]).max() < 0.01
-    assert np.abs(lin["x"] - fia["x"]).max() < 0.01
+    # Along the path the two differ by the saturating tyres' rolling resistance (DESIGN §3.6),
+    # made up for at the impact's speed: 0.11 % of the distance in 20 s.
+    assert np.abs(lin["x"] - fia["x"]).max() < 0.002 * lin["x"][-1]
 
 
 @pytest.mark.parametrize("friction", [1.0, 0.5])

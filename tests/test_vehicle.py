@@ -60,12 +60,12 @@ def _distinct() -> VehicleParams:
     return VehicleParams(m=1.0, iz=2.0, lf=3.0, lr=4.0, c_af=5.0, c_ar=6.0, mu0=7.0, mu1=8.0,
                          g=9.0, k_d=10.0, friction=11.0, max_steer_rad=12.0,
                          max_steer_rate_rad_s=13.0, max_force_n=14.0, max_brake_n=15.0,
-                         tyre_c=1.5, tyre_d=17.0, tyre_e=0.0, tyre_k=19.0)
+                         tyre_c=1.5, tyre_d=17.0, tyre_e=0.0, tyre_k=19.0, track_m=20.0)
 
 
 def test_as_tuple_order_matches_index_constants():
     t = _distinct().as_tuple()
-    assert len(t) == vehicle.N_PARAMS == 20
+    assert len(t) == vehicle.N_PARAMS == 21
     assert t[vehicle.M] == 1.0
     assert t[vehicle.IZ] == 2.0
     assert t[vehicle.LF] == 3.0
@@ -81,6 +81,7 @@ def test_as_tuple_order_matches_index_constants():
             t[vehicle.MAX_BRAKE]) == (12.0, 13.0, 14.0, 15.0)
     assert (t[vehicle.TYRE_C], t[vehicle.TYRE_D], t[vehicle.TYRE_E], t[vehicle.TYRE_K]) == (
         1.5, 17.0, 0.0, 19.0)
+    assert t[vehicle.TRACK] == 20.0
     # The Magic Formula's peak: C·atan(x) = π/2 with E = 0, x = tan(π/3) at C = 1.5.
     assert t[vehicle.TYRE_X_PEAK] == pytest.approx(math.tan(math.pi / 3.0), rel=1e-12)
     assert all(type(v) is float for v in t)
@@ -106,7 +107,7 @@ def test_field_names_follow_kernel_order():
     assert vehicle.FIELD_NAMES == ("m", "iz", "lf", "lr", "c_af", "c_ar", "mu0", "mu1", "g", "k_d",
                                    "friction", "max_steer_rad", "max_steer_rate_rad_s",
                                    "max_force_n", "max_brake_n", "tyre_c", "tyre_d", "tyre_e",
-                                   "tyre_k")
+                                   "tyre_k", "track_m")
 
 
 @pytest.mark.parametrize(("name", "number"), [("commonroad_ford_escort", 1),

@@ -48,8 +48,11 @@ def test_the_split_yaws_the_car_toward_the_braked_side_by_its_moment(model):
         half = 0.5 * P[TRACK]
         assert left[4] == pytest.approx(half * brake * (cd + 1.0), rel=1e-12)
         assert right[4] == pytest.approx(-half * brake * (cd + 1.0), rel=1e-12)
-        assert left[0] == pytest.approx(-brake, rel=1e-12)  # the axle's longitudinal force
-        assert left[2] == pytest.approx(-brake, rel=1e-12)
+        free = models.braked_axle_forces(tyres, body == 1, vx, vy, wz, d, sd, cd, 0.0,
+                                         NO_BRAKES, P)
+        # The axles' longitudinal forces: their rolling resistance and the brakes.
+        assert left[0] - free[0] == pytest.approx(-brake, rel=1e-9)
+        assert left[2] - free[2] == pytest.approx(-brake, rel=1e-9)
         yaw_left = models.braked(model, vx, vy, wz, d, 0.0, (brake, 0.0, brake, 0.0), P)[2]
         yaw_right = models.braked(model, vx, vy, wz, d, 0.0, (0.0, brake, 0.0, brake), P)[2]
         assert yaw_left > yaw_right
@@ -62,9 +65,10 @@ def test_each_wheel_keeps_its_own_friction_circle():
     fz = P[M] * P[G] * P[LR] / (P[LF] + P[LR])
     wheel = 0.5 * P[FRICTION] * fz
     sliding = (30.0, 10.0, 0.0, 0.0, 0.0, 1.0)  # vx, vy, wz, d, sin d, cos d: the axle slides
-    free = models.braked_axle_forces(fiala, False, *sliding, 0.0, NO_BRAKES, P)
-    full = models.braked_axle_forces(fiala, False, *sliding, 0.0, (wheel, 0.0, 0.0, 0.0), P)
-    over = models.braked_axle_forces(fiala, False, *sliding, 0.0, (5 * wheel, 0.0, 0.0, 0.0), P)
+    # The 3DOF body: no rolling resistance in the wheels' forces.
+    free = models.braked_axle_forces(fiala, True, *sliding, 0.0, NO_BRAKES, P)
+    full = models.braked_axle_forces(fiala, True, *sliding, 0.0, (wheel, 0.0, 0.0, 0.0), P)
+    over = models.braked_axle_forces(fiala, True, *sliding, 0.0, (5 * wheel, 0.0, 0.0, 0.0), P)
     assert abs(free[1]) == pytest.approx(2 * wheel, rel=1e-12)
     assert abs(full[1]) == pytest.approx(wheel, rel=1e-12) and full[0] == pytest.approx(-wheel)
     assert over[:2] == full[:2]

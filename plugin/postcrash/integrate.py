@@ -27,6 +27,7 @@ from postcrash.models import (
     braked_use,
     dynamic,
     kinematic,
+    low_speed,
     model_id,
     moving,
     planar,
@@ -87,9 +88,9 @@ def _stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
     With ``brakes`` (a compile-time constant) the wheel brakes b act too (DESIGN §3.10)."""
     if kin:
         if brakes:
-            dvx, vy, wz = braked_kinematic(vx, d, f, b, p)
+            dvx, vy, wz = braked_kinematic(model, vx, d, f, b, p)
         else:
-            dvx, vy, wz = kinematic(vx, d, f, p)
+            dvx, vy, wz = low_speed(model, vx, d, f, p)
         dvy, dwz = 0.0, 0.0
     elif brakes:
         dvx, dvy, dwz = braked(model, vx, vy, wz, d, f, b, p)

@@ -185,14 +185,26 @@ def braking(f, u):
 
 
 @njit(cache=True, forceinline=True)
-def axle_forces(tyres, vx, vy, wz, sd, cd, f, p):
+def rolling_resistance(u, fz, p):
+    """The rolling resistance of a wheel (or an axle) under the load fz moving at u along
+    itself: the paper's coefficient (μ0 + μ1·u²) times the load, opposing the motion, backwards
+    too, fading in below 0.5 m/s as a brake does (``braking``): a car that has come to rest
+    stays there."""
+    return braking(-(p[MU0] + p[MU1] * u * u) * fz, u)
+
+
+@njit(cache=True, forceinline=True)
+def axle_forces(tyres, rolling, vx, vy, wz, sd, cd, f, p):
     """Each axle's (Fx, Fy), the larger share of an axle's friction circle used, and whether
     an axle slides, for saturating tyres, at the steering angle's sine sd and cosine cd; static
     loads Fz = m·g·l_other/L. (The share is only read for the log: the compiled stages drop it.)
 
     The slips are those of the contact patches' velocities in their wheels' frames, on both body
     models (DESIGN §3.5): valid sideways and backwards (a spinning car, vx ≤ 0 included), and
-    tan α = v_w/u_w with α = atan2(vy + lf·wz, vx) − d at the front wheel.
+    tan α = v_w/u_w with α = atan2(vy + lf·wz, vx) − d at the front wheel. With ``rolling``
+    (the generalized body) each axle's longitudinal force has its rolling resistance in it
+    (DESIGN §3.6): the paper's term −m·fr·(cos d − 1) vanishes straight ahead and would let a
+    spun car roll on for ever.
     """
     lf, lr = p[LF], p[LR]
     wheelbase = lf + lr
@@ -209,6 +221,9 @@ def axle_forces(tyres, vx, vy, wz, sd, cd, f, p):
     else:
         fxf, fyf, lim_f, sf = pacejka(math.atan(brush_slip(vf_w, uf_w)), fzf, mu, ff, p)
         fxr, fyr, lim_r, sr = pacejka(math.atan(brush_slip(vr, vx)), fzr, mu, fr, p)
+    if rolling:  # the tyre's own loss, not a grip on the road: outside the friction circle
+        fxf += rolling_resistance(uf_w, fzf, p)
+        fxr += rolling_resistance(vx, fzr, p)
     return fxf, fyf, fxr, fyr, lim_f, lim_r, sf or sr
 
 
@@ -229,10 +244,11 @@ def balance(reference, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p):
 
 @njit(cache=True, forceinline=True)
 def saturating(tyres, reference, vx, vy, wz, d, f, p):
-    """(vx', vy', wz') on saturating tyres."""
+    """(vx', vy', wz') on saturating tyres: the balance without the paper's rolling term, the
+    generalized body's rolling resistance in its axle forces."""
     sd, cd = sin_cos(d)
-    fxf, fyf, fxr, fyr, _, _, _ = axle_forces(tyres, vx, vy, wz, sd, cd, f, p)
-    return balance(reference, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p)
+    fxf, fyf, fxr, fyr, _, _, _ = axle_forces(tyres, not reference, vx, vy, wz, sd, cd, f, p)
+    return balance(True, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p)
 
 
 @njit(cache=True, forceinline=True)
@@ -321,7 +337,11 @@ def braked_axle_forces(tyres, reference, vx, vy, wz, d, sd, cd, f, b, p):
         use_r = math.hypot(xrl + xrr, fyr) / lim_r if lim_r > 0.0 else 1.0
         use = max(use_f, use_r)
     mz = half * ((xfr - xfl) * cd + (xrr - xrl))
-    return xfl + xfr, fyf, xrl + xrr, fyr, mz, use, sliding
+    fxf, fxr = xfl + xfr, xrl + xrr
+    if tyres != LINEAR and not reference:  # as ``axle_forces``: outside the friction circle
+        fxf += rolling_resistance(uf_w, fzf, p)
+        fxr += rolling_resistance(vx, fzr, p)
+    return fxf, fyf, fxr, fyr, mz, use, sliding
 
 
 @njit(cache=True, forceinline=True)
@@ -331,8 +351,10 @@ def braked(model, vx, vy, wz, d, f, b, p):
     sd, cd = sin_cos(d)
     fxf, fyf, fxr, fyr, mz, _, _ = braked_axle_forces(
         model // _BODIES, model % _BODIES == REFERENCE_3DOF, vx, vy, wz, d, sd, cd, f, b, p)
-    dvx, dvy, dwz = balance(model % _BODIES == REFERENCE_3DOF, vx, vy, wz, sd, cd, fxf, fyf,
-                            fxr, fyr, p)
+    # The paper's rolling term for its linear tyres; the saturating ones have theirs in the
+    # wheels' forces.
+    paper = model < _BODIES and model % _BODIES == GENERALIZED
+    dvx, dvy, dwz = balance(not paper, vx, vy, wz, sd, cd, fxf, fyf, fxr, fyr, p)
     return dvx, dvy, dwz + mz / p[IZ]
 
 
@@ -346,11 +368,22 @@ def braked_use(model, vx, vy, wz, d, f, b, p):
 
 
 @njit(cache=True, forceinline=True)
-def braked_kinematic(vx, d, f, b, p):
-    """The kinematic model (``kinematic``) with the wheel brakes' force on its speed, each
+def low_speed(model, vx, d, f, p):
+    """The kinematic model of kernel model ``model``: on the generalized body's saturating tyres
+    with their rolling resistance too (it brings a car to rest; the paper's models as they
+    are)."""
+    dvx, vy, wz = kinematic(vx, d, f, p)
+    if model >= _BODIES and model % _BODIES == GENERALIZED:
+        dvx += rolling_resistance(vx, p[M] * p[G], p) / p[M]
+    return dvx, vy, wz
+
+
+@njit(cache=True, forceinline=True)
+def braked_kinematic(model, vx, d, f, b, p):
+    """The kinematic model (``low_speed``) with the wheel brakes' force on its speed, each
     opposing the motion and fading in near rest as ``braking`` does; no yaw moment (the tyres
     do not slip)."""
-    dvx, vy, wz = kinematic(vx, d, f, p)
+    dvx, vy, wz = low_speed(model, vx, d, f, p)
     return dvx + braking(-(b[0] + b[1] + b[2] + b[3]), vx) / p[M], vy, wz
 
 
@@ -414,8 +447,11 @@ def _linear_use(reference, vx, vy, wz, d, f, p):
 
 @njit(cache=True, forceinline=True)
 def _saturating_use(tyres, vx, vy, wz, d, f, p):
+    """The share of the friction circle the tyres' grip uses (the rolling resistance is the
+    tyre's own loss, outside it)."""
     sd, cd = sin_cos(d)
-    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(tyres, vx, vy, wz, sd, cd, f, p)
+    fxf, fyf, fxr, fyr, lim_f, lim_r, sliding = axle_forces(tyres, False, vx, vy, wz, sd, cd,
+                                                            f, p)
     use_f = math.hypot(fxf, fyf) / lim_f if lim_f > 0.0 else 1.0
     use_r = math.hypot(fxr, fyr) / lim_r if lim_r > 0.0 else 1.0
     return max(use_f, use_r), sliding

@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from postcrash import models
 from postcrash.control import brake, feedback
 from postcrash.control import layout as L
 from postcrash.control.heuristic import PRESETS, RecoveryLaw, law, pulse
@@ -31,7 +32,7 @@ from postcrash.control.layout import (
 )
 from postcrash.models import model_id
 from postcrash.path import ReferencePath
-from postcrash.vehicle import VehicleParams
+from postcrash.vehicle import G, M, VehicleParams
 
 __all__ = ["BRAKE", "EXTERNAL", "F_I", "FEEDBACK", "HEURISTIC", "KIND", "KIND_IDS", "N_CONTROL",
            "N_CSTATE", "NONE", "PRESETS", "ControlSpec", "RecoveryLaw", "law", "pack", "pulse"]
@@ -73,6 +74,12 @@ class ControlSpec:
         return asdict(self)
 
 
+def rolling_force(p: tuple, vx: float) -> float:
+    """What holds the whole car's speed vx against its saturating tyres' rolling resistance (N):
+    (μ0 + μ1·vx²)·m·g, faded in near rest as the resistance is (``models.rolling_resistance``)."""
+    return -models.rolling_resistance(max(vx, 0.0), p[M] * p[G], p)
+
+
 def update_steps(rate_hz: float, substep: float) -> int:
     return max(1, round(1.0 / (rate_hz * substep)))
 
@@ -104,5 +111,12 @@ def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
         brake.block(c, spec.brake_decel_mps2, spec.brake_until_mps)
     if kind in WHEEL_BRAKING_KINDS and spec.brakes_wheels():
         c[L.WHEEL_BRAKES] = 1.0
+    if tyres != "linear" and model == "generalized":
+        # The saturating tyres' rolling resistance (DESIGN §3.6): the holding force makes up
+        # for it as it does for the drag, on each axle its share (the linear tyres' law is
+        # the paper's, whose rolling term vanishes straight ahead).
+        c[L.ROLLING] = 1.0
+        if spec.law.f_i is None:
+            c[L.F_I] += 0.5 * rolling_force(vehicle.as_tuple(), vx0)
     cs = np.zeros(N_CSTATE)
     return c, cs

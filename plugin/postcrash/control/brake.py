@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from numba import njit
 
+from postcrash import models
 from postcrash.control import esc
 from postcrash.control import layout as L
-from postcrash.vehicle import K_D, M
+from postcrash.vehicle import K_D, G, M
 
 DECEL, UNTIL = L.BLOCK, L.BLOCK + 1  # m/s², m/s
 
@@ -27,6 +28,8 @@ def update(c, cs, vx, wz, p):
     """The force on each axle: the deceleration with the drag made up for (two driven axles),
     then, at the end speed, the force that holds it."""
     hold = 0.5 * p[K_D] * vx * vx
+    if c[L.ROLLING] != 0.0:
+        hold -= 0.5 * models.rolling_resistance(max(vx, 0.0), p[M] * p[G], p)
     if c[L.WHEEL_BRAKES] != 0.0:
         cs[L.F_U] = hold
         braking = vx > c[UNTIL]

@@ -244,13 +244,15 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     cs[L.D_U], cs[L.RATE], cs[L.T_U] = d_now, rate, t
     mu_g = p[FRICTION] * p[G]
     limit = road_speed(path, i, station, speed, LATERAL_SHARE * mu_g, PLAN_SHARE * mu_g)
+    hold = 0.5 * p[K_D] * vx * vx
+    if c[L.ROLLING] != 0.0:
+        hold -= 0.5 * models.rolling_resistance(max(vx, 0.0), p[M] * p[G], p)
     if limit < c[L.VX_REF] and vx > limit:  # the road ahead asks to slow down
-        cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * max(
-            ROAD_GAIN * (limit - vx), -PLAN_SHARE * mu_g)
+        cs[L.F_U] = hold + 0.5 * p[M] * max(ROAD_GAIN * (limit - vx), -PLAN_SHARE * mu_g)
     elif limit < c[L.VX_REF]:
-        cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (limit - vx)
+        cs[L.F_U] = hold + 0.5 * p[M] * c[KV] * (limit - vx)
     else:
-        cs[L.F_U] = 0.5 * p[K_D] * vx * vx + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)
+        cs[L.F_U] = hold + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)
     if c[L.WHEEL_BRAKES] != 0.0:
         # ESC (DESIGN §3.10): the yaw rate the path asks for (but a spin's part that turns
         # the body toward its velocity), by braking single wheels where the steering alone does not
@@ -260,4 +262,4 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         mz = esc.moment(wz, esc.target(wz, wz_path, c[ESC_BETA] * math.atan2(vy, abs(vx))), p)
         esc.brakes(cs, 0.0, mz, p)
         if mz != 0.0:
-            cs[L.F_U] = min(cs[L.F_U], 0.5 * p[K_D] * vx * vx)
+            cs[L.F_U] = min(cs[L.F_U], hold)

@@ -20,7 +20,8 @@ F_I = 5  # N, the holding force of the paper ("none", "heuristic", "external")
 VX_REF = 6  # m/s, the speed a closed-loop kind holds: the speed at the impact
 PREVIEW_S = 7  # s, curvature is read this far ahead at the current speed
 WHEEL_BRAKES = 8  # 1: the kind brakes each wheel on its own (DESIGN §3.10), the brakes below
-BLOCK = 9
+ROLLING = 9  # 1: the tyres have a rolling resistance the holding force makes up for (§3.6)
+BLOCK = 10
 N_CONTROL = 160
 
 # The running state.
