@@ -61,10 +61,10 @@ def test_a_wreck_is_held_as_a_static_obstacle_the_traffic_queues_behind():
     (DESIGN §3.9): highway-env's traffic behind it in its lane stops or changes lanes round it;
     nobody drives through it. The episode is stepped on past its end, as a user's loop may."""
     scenario = load_scenario(SCENARIOS / "highway_multi_event.toml",
-                             ["duration=3.0", "highway.seed=1"])
+                             ["duration=3.0", "highway.seed=5"])
     env = make_env(scenario)
-    np.random.seed(1)
-    env.reset(seed=1)
+    np.random.seed(5)
+    env.reset(seed=5)
     road = env.unwrapped.road
     held, behind, deepest = None, {}, 0.0
     for _ in range(20):

@@ -205,11 +205,14 @@ def test_both_vehicles_are_where_their_takeovers_put_them_every_frame(left):
 def test_the_striker_brakes_under_its_own_control(left):
     recovery = left["info"]["recovery"]
     striker = recovery["striker"]
-    vx = left["env"].striker.takeover.trajectory()["vx"]
+    tr = left["env"].striker.takeover.trajectory()
+    vx = tr["vx"]
+    speed = np.hypot(vx, tr["vy"])
     assert striker["vehicle"] == "left" and striker["lane_at_impact"][2] == 0
     assert left["env"].striker.takeover.control.kind == "brake"
     assert vx[-1] < vx[0] - 8.0  # 6 m/s² for 2 s
-    assert np.all(np.diff(vx) <= 1e-9)
+    # It slows throughout (ESC's yaw moment may turn some of its sideways speed into vx).
+    assert np.all(np.diff(speed) <= 1e-9)
     assert striker["speed_before_impact_mps"] > 10.0
     finite(striker)
     finite(recovery)

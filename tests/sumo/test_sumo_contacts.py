@@ -125,7 +125,9 @@ def test_a_wreck_stays_on_the_road_and_the_traffic_queues_and_changes_lanes(pile
     assert np.ptp(held.vehicle_x.to_numpy()[-50:]) == 0.0  # not moving
     tr = pq.read_table(out / f"trajectory_{vid}.parquet").to_pydict()
     xf, yf, angle = to_sumo(tr["x"][-1], tr["y"][-1], tr["psi"][-1], 2.25)
-    assert math.hypot(last.vehicle_x - xf, last.vehicle_y - yf) < 1e-6  # where it came to rest
+    # Where it came to rest: the log ends with its window, and a car slower than 10 km/h then is
+    # held at once, or after creeping on a little (0.09 mm here).
+    assert math.hypot(last.vehicle_x - xf, last.vehicle_y - yf) < 1e-3
     assert abs((last.vehicle_angle - angle + 180.0) % 360.0 - 180.0) < 1e-3
     lane, x = last.vehicle_lane, last.vehicle_x
     late = fcd[(fcd.timestep_time > held.timestep_time.min()) & (fcd.vehicle_id != vid)]
