@@ -66,6 +66,7 @@ class VehicleSection(_Section):
     max_brake_n: Positive | None = None  # N, braking force -F_xt
     length: Positive | None = None  # m, the body's (impacts, contacts); default the preset's
     width: Positive | None = None  # m
+    track_m: Positive = 1.5  # m, between the left and right wheels: wheel brakes' yaw moment
 
     @model_validator(mode="after")
     def _known_preset(self) -> VehicleSection:
@@ -75,7 +76,8 @@ class VehicleSection(_Section):
 
     def params(self) -> VehicleParams:
         overrides = {k: v for k, v in self
-                     if k not in ("preset", "mass_scale", "length", "width") and v is not None}
+                     if k not in ("preset", "mass_scale", "length", "width", "track_m")
+                     and v is not None}
         preset = vehicle.PRESETS[self.preset]
         if self.mass_scale != 1.0:
             overrides["m"] = overrides.get("m", preset.m) * self.mass_scale
@@ -256,6 +258,8 @@ class ControlSection(_Section):
     max_steer_rate_rad_s: Positive = 0.6  # feedback
     brake_decel_mps2: Positive = 6.0  # brake
     brake_until_mps: NonNegative = 10.0 / 3.6  # brake: released at 10 km/h
+    # Each wheel's own brake (DESIGN §3.10); None: on for feedback and brake, off otherwise.
+    wheel_brakes: bool | None = None
     # The model feedback's gains and tuned's law are designed on (default: the run's own).
     design_model: Literal["generalized", "reference_3dof"] | None = None
     tune_budget: Annotated[int, Field(gt=0)] = 1600  # tuned: model runs the search may take
