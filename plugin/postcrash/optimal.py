@@ -1,0 +1,445 @@
+"""The optimal-control oracle (DESIGN §3.11): the best any controller could do for an impact,
+on the scenario's own model, tyres, limits and actuators.
+
+States (vx, vy, wz, e_y, e_ψ, δ) on the path's frame, inputs the steering rate δ', the
+tractive force F and, with wheel brakes, the four B_w; trapezoidal collocation on a fixed grid
+(CasADi, IPOPT), the equations those of ``models.py`` (``optimal_model``). Two solves:
+
+1. the least peak |e_y| (an epigraph variable P, −P ≤ e_y ≤ P at every node), from the
+   scenario's own controller's run as the initial guess, so that a converged optimum is never
+   worse than that controller;
+2. with the peak held to it (plus ``PEAK_SLACK_M``), the earliest recovery: two phases, the
+   first of free length T, the second to the end inside the recovered thresholds (§4, each
+   times ``THRESHOLD_MARGIN`` so that they hold between the nodes too); minimise T.
+
+It knows the whole future: a bound for the model, not a controller.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from postcrash.control import ControlSpec
+from postcrash.metrics import as_record, recovery_metrics
+from postcrash.optimal_model import SMOOTH_MPS, body_rates, frenet_rates
+from postcrash.path import ReferencePath, wrap_angle
+from postcrash.runner import TRAJECTORY_COLUMNS, model_start, model_takeover
+from postcrash.scenario import Scenario
+from postcrash.takeover import Takeover
+
+# The grid: stage 1 takes the duration in NODES intervals growing geometrically from
+# FIRST_STEP_S (the impact's spin is fast, the drive after it slow: 20 s from 20 ms to 0.2 s);
+# stage 2 its two phases in RECOVERY_NODES intervals each, even.
+NODES = 200
+FIRST_STEP_S = 0.02
+RECOVERY_NODES = (100, 100)
+PEAK_SLACK_M = 0.01  # m: stage 2 holds the peak to stage 1's plus this
+THRESHOLD_MARGIN = 0.95  # stage 2's thresholds, times this: they hold between nodes too
+# Inputs' squares, normalised by their limits and the duration, at this weight: it makes the
+# optimum unique where the peak leaves the inputs free; it moves the peak by less than it.
+REGULARISATION = 1e-3
+FORCE_SCALE_N = 1000.0  # the NLP's forces in kN
+# A wheel's longitudinal force stays within this share of its friction circle, so that the
+# saturating tyres keep a lateral capacity to divide by.
+CIRCLE_MARGIN = 0.98
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_IPOPT = {"print_level": 0, "sb": "yes", "max_iter": 500, "tol": 1e-6,
+          "acceptable_tol": 1e-4, "acceptable_iter": 10}
+BRAKE_COLUMNS = ("brake_fl", "brake_fr", "brake_rl", "brake_rr")
+# State rows of the NLP.
+VX, VY, WZ, EY, EPSI, DELTA = range(6)
+N_STATE = 6
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the oracle may command: the scenario's actuators (DESIGN §3.6, §3.10)."""
+
+    max_steer_rad: float
+    max_steer_rate_rad_s: float
+    min_force_n: float  # each axle's tractive force F (below 0: braking)
+    max_force_n: float
+    wheel_brake_n: tuple[float, float] | None  # (a front wheel's, a rear wheel's); None: off
+    max_brake_n: float  # the four wheel brakes together
+    min_speed_mps: float  # the dynamic model's domain (§3.5)
+
+
+def wheel_brakes_on(scenario: Scenario) -> bool:
+    """DESIGN §3.10: ``control.wheel_brakes``; unset, on for feedback and brake."""
+    given = scenario.control.wheel_brakes
+    return given if given is not None else scenario.control.kind in ("feedback", "brake")
+
+
+def oracle_limits(scenario: Scenario) -> Limits:
+    """The steering within the vehicle's limits and the controllers' own (control.max_steer_rad,
+    max_steer_rate_rad_s: the paper's vehicle has none, and its linear tyres would let an
+    unbounded steering hold any path); each axle's force within the vehicle's limits and, where
+    it has none, the friction of the lighter-loaded axle (what a tyre can pass)."""
+    v = scenario.vehicle.params()
+    c = scenario.control
+    fzf, fzr = _axle_loads(v.as_tuple())
+    grip = (v.tyre_d if scenario.model.tyres == "pacejka" else 1.0) * v.friction
+    axle = CIRCLE_MARGIN * grip * min(fzf, fzr)
+    wheel = (CIRCLE_MARGIN * grip * fzf / 2.0, CIRCLE_MARGIN * grip * fzr / 2.0) \
+        if wheel_brakes_on(scenario) else None
+    return Limits(
+        max_steer_rad=min(c.max_steer_rad, v.max_steer_rad or math.inf),
+        max_steer_rate_rad_s=min(c.max_steer_rate_rad_s, v.max_steer_rate_rad_s or math.inf),
+        min_force_n=-min(v.max_brake_n or math.inf, axle),
+        max_force_n=min(v.max_force_n or math.inf, axle),
+        wheel_brake_n=wheel, max_brake_n=v.max_brake_n or math.inf,
+        min_speed_mps=scenario.model.min_speed)
+
+
+def _axle_loads(p) -> tuple[float, float]:
+    from postcrash.vehicle import LF, LR, G, M
+
+    weight = p[M] * p[G]
+    return weight * p[LR] / (p[LF] + p[LR]), weight * p[LF] / (p[LF] + p[LR])
+
+
+def grid(duration: float, nodes: int = NODES, first_s: float = FIRST_STEP_S) -> np.ndarray:
+    """Node times from 0 to ``duration``: ``nodes`` intervals growing by a constant ratio
+    from ``first_s`` (even where that is already their mean)."""
+    if first_s * nodes >= duration:
+        return np.linspace(0.0, duration, nodes + 1)
+    # The ratio r of first_s·(r^n − 1)/(r − 1) = duration, by bisection on (1, 2).
+    lo, hi = 1.0, 2.0
+    for _ in range(100):
+        r = 0.5 * (lo + hi)
+        lo, hi = (r, hi) if first_s * (r ** nodes - 1.0) / (r - 1.0) < duration else (lo, r)
+    steps = first_s * r ** np.arange(nodes)
+    return np.concatenate([[0.0], np.cumsum(steps * duration / steps.sum())])
+
+
+@dataclass
+class Solution:
+    """A trajectory of the NLP: node times (N + 1), states (6, N + 1), inputs (n_u, N) held
+    over each interval (the rate, F in kN, the brakes in kN)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(states, inputs) at times t: the states linear between nodes (δ exactly so: its
+        rate is held), the inputs of the interval t falls in."""
+        x = np.array([np.interp(t, self.t, row) for row in self.x])
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.u.shape[1] - 1)
+        return x, self.u[:, k]
+
+    def peak_m(self) -> float:
+        return float(np.abs(self.x[EY]).max())
+
+
+class Oracle:
+    """The oracle's NLP for one scenario (model backend): its equations, limits and start."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.model, self.tyres = scenario.model.name, scenario.model.tyres
+        self.params = scenario.vehicle.params().as_tuple()
+        self.limits = oracle_limits(scenario)
+        self.brakes = self.limits.wheel_brake_n is not None
+        self.n_u = 6 if self.brakes else 2
+        start = model_start(scenario)
+        self.start = np.array([start.vx, start.vy, start.wz, start.y, start.psi, 0.0])
+        self.duration = scenario.duration
+        self.thresholds = scenario.metrics.thresholds()
+        x, u = ca.SX.sym("x", N_STATE), ca.SX.sym("u", self.n_u)
+        self.rhs = ca.Function("rhs", [x, u], [self._rhs(x, u, SMOOTH_MPS, fade=False)])
+
+    def _rhs(self, x, u, smooth_mps: float, fade: bool):
+        vx, vy, wz, e_y, e_psi, d = (x[i] for i in range(N_STATE))
+        brakes = [FORCE_SCALE_N * u[2 + i] for i in range(4)] if self.brakes else None
+        dvx, dvy, dwz = body_rates(self.model, self.tyres, vx, vy, wz, d, FORCE_SCALE_N * u[1],
+                                   self.params, brakes, self.scenario.vehicle.track_m,
+                                   smooth_mps, fade)
+        _, dey, depsi = frenet_rates(vx, vy, wz, e_y, e_psi)
+        return ca.vertcat(dvx, dvy, dwz, dey, depsi, u[0])
+
+    def guess(self, trajectory: dict[str, np.ndarray], t: np.ndarray) -> Solution:
+        """A run's log (``Takeover.trajectory``) as a guess on nodes t: the steering's rate
+        from its nodes, the force at each interval's middle, no wheel brakes; inside the
+        limits and the dynamic model's domain."""
+        lim = self.limits
+        log_t = trajectory["t"]
+        rows = {VX: "vx", VY: "vy", WZ: "wz", EY: "lateral_error", EPSI: "psi", DELTA: "steer"}
+        x = np.array([np.interp(t, log_t, trajectory[rows[i]]) for i in range(N_STATE)])
+        x[DELTA] = np.clip(x[DELTA], -lim.max_steer_rad, lim.max_steer_rad)
+        x[VX] = np.maximum(x[VX], lim.min_speed_mps) if self.tyres == "linear" else x[VX]
+        x[:, 0] = self.start
+        rate = np.clip(np.diff(x[DELTA]) / np.diff(t), -lim.max_steer_rate_rad_s,
+                       lim.max_steer_rate_rad_s)
+        x[DELTA] = np.concatenate([[0.0], np.cumsum(rate * np.diff(t))])
+        middle = 0.5 * (t[1:] + t[:-1])
+        force = np.clip(np.interp(middle, log_t, trajectory["force"]), lim.min_force_n,
+                        lim.max_force_n) / FORCE_SCALE_N
+        u = np.zeros((self.n_u, len(t) - 1))
+        u[0], u[1] = rate, force
+        return Solution(t, x, u)
+
+    def _phase(self, opti: ca.Opti, n: int, length, first=None, widths=None):
+        """States and inputs of one phase of n intervals of total ``length`` (a number or an
+        NLP variable), even, or of ``widths``; with the trapezoidal collocation of the
+        dynamics and the limits."""
+        lim = self.limits
+        x = opti.variable(N_STATE, n + 1)
+        u = opti.variable(self.n_u, n)
+        h = length / n if widths is None else ca.DM(widths).T
+        f = self.rhs.map(n)
+        step = ca.repmat(h, N_STATE, 1) if widths is not None else h
+        opti.subject_to(x[:, 1:] == x[:, :-1] + step / 2.0 * (f(x[:, :-1], u) + f(x[:, 1:], u)))
+        opti.subject_to(opti.bounded(-lim.max_steer_rad, x[DELTA, :], lim.max_steer_rad))
+        if math.isfinite(lim.max_steer_rate_rad_s):
+            opti.subject_to(opti.bounded(-lim.max_steer_rate_rad_s, u[0, :],
+                                         lim.max_steer_rate_rad_s))
+        opti.subject_to(opti.bounded(lim.min_force_n / FORCE_SCALE_N, u[1, :],
+                                     lim.max_force_n / FORCE_SCALE_N))
+        if self.tyres == "linear":
+            opti.subject_to(x[VX, :] >= lim.min_speed_mps)
+        else:
+            opti.subject_to(x[VX, :] ** 2 + x[VY, :] ** 2 >= lim.min_speed_mps ** 2)
+        if self.brakes:
+            front, rear = (w / FORCE_SCALE_N for w in lim.wheel_brake_n)
+            b = u[2:, :]
+            opti.subject_to(ca.vec(b) >= 0.0)
+            for i, wheel in enumerate((front, front, rear, rear)):
+                # Each wheel's longitudinal force F/2 − B_w inside its friction circle.
+                opti.subject_to(opti.bounded(-wheel, u[1, :] / 2.0 - b[i, :], wheel))
+            if math.isfinite(lim.max_brake_n):
+                opti.subject_to(ca.sum1(b) <= lim.max_brake_n / FORCE_SCALE_N)
+        if first is None:
+            opti.subject_to(x[:, 0] == self.start)
+        else:
+            opti.subject_to(x[:, 0] == first)
+        return x, u, h
+
+    def _effort(self, u, h):
+        """The regularisation: the inputs' squares over their scales, per second."""
+        lim = self.limits
+        scales = [lim.max_steer_rate_rad_s if math.isfinite(lim.max_steer_rate_rad_s) else 1.0,
+                  max(abs(lim.min_force_n), lim.max_force_n) / FORCE_SCALE_N]
+        if self.brakes:
+            scales += [w / FORCE_SCALE_N for w in lim.wheel_brake_n for _ in range(2)]
+        weights = ca.DM([1.0 / s ** 2 for s in scales])
+        return REGULARISATION / self.duration * ca.sum2(h * ca.mtimes(weights.T, u ** 2))
+
+    def least_peak(self, guess: Solution) -> tuple[Solution, float, dict]:
+        """Stage 1: (the solution, its peak P, IPOPT's stats)."""
+        opti = ca.Opti()
+        n = len(guess.t) - 1
+        x, u, h = self._phase(opti, n, self.duration, widths=np.diff(guess.t))
+        peak = opti.variable()
+        opti.subject_to(opti.bounded(-peak, x[EY, :], peak))
+        opti.minimize(peak + self._effort(u, h))
+        opti.set_initial(x, guess.x)
+        opti.set_initial(u, guess.u)
+        opti.set_initial(peak, guess.peak_m())
+        value, stats = _solve(opti)
+        return Solution(guess.t, value(x), value(u)), float(value(peak)), stats
+
+    def earliest_recovery(self, guess: Solution, peak_m: float,
+                          t_guess: float) -> tuple[Solution, dict]:
+        """Stage 2: the earliest T after which the recovered thresholds hold to the end, with
+        |e_y| ≤ ``peak_m`` throughout; the guess is stage 1's, T's from ``t_guess``."""
+        th = self.thresholds
+        n1, n2 = RECOVERY_NODES
+        hold = th.hold_s
+        t_guess = min(max(t_guess, 0.05 * self.duration), self.duration - hold)
+        opti = ca.Opti()
+        t_rec = opti.variable()
+        x1, u1, h1 = self._phase(opti, n1, t_rec)
+        x2, u2, h2 = self._phase(opti, n2, self.duration - t_rec, first=x1[:, -1])
+        opti.subject_to(opti.bounded(0.0, t_rec, self.duration - hold))
+        for x in (x1, x2):
+            opti.subject_to(opti.bounded(-peak_m, x[EY, :], peak_m))
+        # The heading to recover: the turn of the path nearest stage 1's end (a car that spun
+        # a whole turn is back on its heading).
+        turns = 2.0 * math.pi * round(float(guess.x[EPSI, -1]) / (2.0 * math.pi))
+        m = THRESHOLD_MARGIN
+        opti.subject_to(opti.bounded(-m * th.lateral_error_m, x2[EY, :], m * th.lateral_error_m))
+        heading = m * math.radians(th.heading_error_deg)
+        opti.subject_to(opti.bounded(turns - heading, x2[EPSI, :], turns + heading))
+        opti.subject_to(opti.bounded(-m * th.yaw_rate_rad_s, x2[WZ, :], m * th.yaw_rate_rad_s))
+        opti.minimize(t_rec + self._effort(u1, h1) + self._effort(u2, h2))
+        t1 = np.linspace(0.0, t_guess, n1 + 1)
+        t2 = np.linspace(t_guess, self.duration, n2 + 1)
+        for x, u, t in ((x1, u1, t1), (x2, u2, t2)):
+            gx, gu = guess.at(t)
+            opti.set_initial(x, gx)
+            opti.set_initial(u, guess.at(0.5 * (t[1:] + t[:-1]))[1])
+        opti.set_initial(t_rec, t_guess)
+        value, stats = _solve(opti)
+        t_found = float(value(t_rec))
+        t = np.concatenate([np.linspace(0.0, t_found, n1 + 1),
+                            np.linspace(t_found, self.duration, n2 + 1)[1:]])
+        return Solution(t, np.hstack([value(x1), value(x2)[:, 1:]]),
+                        np.hstack([value(u1), value(u2)])), stats
+
+    def log(self, solution: Solution) -> dict[str, np.ndarray]:
+        """The solution as a run's trajectory (``runner.TRAJECTORY_COLUMNS``, every
+        log_interval from t = 0; on the path Y = 0, x the distance along it), the four wheel
+        brakes' forces beside, with wheel brakes."""
+        step = self.scenario.log_interval
+        t = np.arange(round(self.duration / step) + 1) * step
+        x, u = solution.at(t)
+        dx = x[VX] * np.cos(x[EPSI]) - x[VY] * np.sin(x[EPSI])
+        along = np.concatenate([[0.0], np.cumsum(0.5 * (dx[1:] + dx[:-1]) * np.diff(t))])
+        columns = {"t": t, "x": along, "y": x[EY], "psi": x[EPSI], "vx": x[VX], "vy": x[VY],
+                   "wz": x[WZ], "steer": x[DELTA], "force": FORCE_SCALE_N * u[1],
+                   "lateral_error": x[EY], "heading_error": wrap_angle(x[EPSI])}
+        trajectory = {name: columns[name] for name in TRAJECTORY_COLUMNS}
+        if self.brakes:
+            trajectory.update({name: FORCE_SCALE_N * u[2 + i]
+                               for i, name in enumerate(BRAKE_COLUMNS)})
+        return trajectory
+
+    def metrics(self, trajectory: dict[str, np.ndarray]) -> dict[str, object]:
+        tr = trajectory
+        return as_record(recovery_metrics(tr["t"], tr["vx"], tr["vy"], tr["wz"], tr["steer"],
+                                          tr["force"], tr["lateral_error"],
+                                          tr["heading_error"], self.thresholds))
+
+
+def _solve(opti: ca.Opti):
+    """IPOPT on the problem; (the value of an expression at its last iterate, its stats)."""
+    opti.solver("ipopt", {"expand": True, "print_time": False}, dict(_IPOPT))
+    try:
+        sol = opti.solve()
+        value = sol.value
+    except RuntimeError:  # not converged: the last iterate, IPOPT's status says why
+        value = opti.debug.value
+    stats = opti.stats()
+    return value, {"status": stats["return_status"], "iterations": stats["iter_count"],
+                   "converged": stats["return_status"] in CONVERGED}
+
+
+@dataclass
+class OracleResult:
+    scenario: Scenario
+    record: dict[str, object]  # optimal.json
+    trajectory: dict[str, np.ndarray]  # the optimum's, a run's columns (+ wheel brakes)
+    warm_start: dict[str, np.ndarray]  # the scenario's own controller's run
+    warm_metrics: dict[str, object]
+
+
+# Initial guesses after the scenario's own controller's run, where a solve from it does not
+# converge: a fast spin under a feedback that loses the car is a poor one (measured: a run
+# that spins five turns and slides 106 m).
+FALLBACK_GUESSES = ("none", "brake")
+
+
+def controller_run(scenario: Scenario, kind: str | None = None):
+    """The model backend's run of the scenario (under control ``kind`` if given): its
+    trajectory and metrics."""
+    if kind is not None and kind != scenario.control.kind:
+        data = scenario.model_dump(mode="json", exclude_unset=True)
+        data["control"] = {**data.get("control", {}), "kind": kind}
+        scenario = Scenario.model_validate(data)
+    run = model_takeover(scenario)
+    run.advance(scenario.duration)
+    return run.trajectory(), run.metrics()
+
+
+def solve(scenario: Scenario) -> OracleResult:
+    """The oracle for a model-backend scenario: both stages, from its controller's run."""
+    started = time.perf_counter()
+    oracle = Oracle(scenario)
+    nodes = grid(scenario.duration)
+    warm, warm_metrics = controller_run(scenario)
+    attempts = []
+    for kind in (scenario.control.kind,
+                 *(k for k in FALLBACK_GUESSES if k != scenario.control.kind)):
+        run = warm if kind == scenario.control.kind else controller_run(scenario, kind)[0]
+        solution, peak_m, stats = oracle.least_peak(oracle.guess(run, nodes))
+        attempts.append({"guess": kind, **stats})
+        if stats["converged"]:
+            break
+    converged = stats["converged"]
+    result, recovery_stats = solution, None
+    if converged:
+        first = oracle.metrics(oracle.log(solution))
+        t_guess = first["time_to_recovery_s"] or warm_metrics["time_to_recovery_s"] \
+            or scenario.duration - scenario.metrics.hold_s
+        recovery, recovery_stats = oracle.earliest_recovery(solution, peak_m + PEAK_SLACK_M,
+                                                            t_guess)
+        if recovery_stats["converged"]:
+            result = recovery
+    trajectory = oracle.log(result)
+    metrics = oracle.metrics(trajectory)
+    warm_peak = warm_metrics["peak_lateral_deviation_m"]
+    # A local optimum from another guess may be worse than the warm start: then the warm start
+    # is the better bound (it is feasible: within the same limits).
+    better = converged and metrics["peak_lateral_deviation_m"] <= warm_peak
+    recoverable = bool(metrics["recovered"] and better) or bool(warm_metrics["recovered"])
+    record = {
+        "scenario": scenario.name,
+        "converged": converged,
+        "peak_lateral_deviation_m": metrics["peak_lateral_deviation_m"] if better
+        else warm_peak,
+        # Whether a recovery exists within the duration: found (by the oracle or the
+        # controller), or not found by a converged oracle; None where it did not converge.
+        "recoverable": recoverable if converged or recoverable else None,
+        "time_to_recovery_s": metrics["time_to_recovery_s"] if better and metrics["recovered"]
+        else warm_metrics["time_to_recovery_s"],
+        "status": stats["status"],
+        "recovery_status": recovery_stats["status"] if recovery_stats else None,
+        "solve_s": time.perf_counter() - started,
+        "source": "oracle" if better else "warm start",
+        "attempts": attempts,
+        "nlp_peak_m": peak_m,
+        "replay": replay(scenario, trajectory) if not oracle.brakes else None,
+        "warm_start": {"control": scenario.control.kind, "peak_lateral_deviation_m": warm_peak,
+                       "recovered": warm_metrics["recovered"],
+                       "time_to_recovery_s": warm_metrics["time_to_recovery_s"],
+                       "status": warm_metrics["status"]},
+        "limits": asdict(oracle.limits),
+        "wheel_brakes": oracle.brakes,
+        "grid": {"nodes": NODES, "first_step_s": FIRST_STEP_S,
+                 "recovery_nodes": list(RECOVERY_NODES), "smooth_mps": SMOOTH_MPS},
+        "metrics": metrics,
+    }
+    return OracleResult(scenario, _finite(record), trajectory, warm, warm_metrics)
+
+
+def replay(scenario: Scenario, trajectory: dict[str, np.ndarray]) -> dict[str, object]:
+    """The optimum's inputs run through the kernel (RK4 at the scenario's sub-step, the
+    steering and force of each log interval's middle held over it, an "external" law): how
+    far the NLP's discretisation and smoothing are from the scenario's own equations."""
+    run = Takeover(vehicle=scenario.vehicle.params(), model=scenario.model.name,
+                   control=ControlSpec(kind="external"), start=model_start(scenario),
+                   substep=scenario.substep, log_interval=scenario.log_interval,
+                   duration=scenario.duration, reference=ReferencePath.straight(),
+                   thresholds=scenario.metrics.thresholds(),
+                   min_speed=scenario.model.min_speed, tyres=scenario.model.tyres)
+    t = trajectory["t"]
+    middle = t[:-1] + 0.5 * np.diff(t)
+    steer = np.interp(middle, t, trajectory["steer"])
+    force = trajectory["force"][:-1]
+    for k in range(len(middle)):
+        run.set_input(float(steer[k]), float(force[k]) - run.initial_force_n)
+        run.advance(scenario.log_interval)
+    m = run.metrics()
+    ey = run.trajectory()["lateral_error"]
+    return {"peak_lateral_deviation_m": m["peak_lateral_deviation_m"],
+            "recovered": m["recovered"], "time_to_recovery_s": m["time_to_recovery_s"],
+            "max_lateral_difference_m": float(np.abs(ey - trajectory["lateral_error"]).max()),
+            "status": m["status"]}
+
+
+def _finite(record):
+    """JSON has no inf: an absent limit is None."""
+    if isinstance(record, dict):
+        return {k: _finite(v) for k, v in record.items()}
+    if isinstance(record, list | tuple):
+        return [_finite(v) for v in record]
+    if isinstance(record, float) and not math.isfinite(record):
+        return None
+    return record
+
