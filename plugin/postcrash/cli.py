@@ -1,4 +1,4 @@
-"""The ``postcrash`` command line: run, check, video, batch, tune, paper."""
+"""The ``postcrash`` command line: run, check, video, batch, tune, optimal, paper."""
 
 from __future__ import annotations
 
@@ -62,6 +62,17 @@ def _parser() -> argparse.ArgumentParser:
     tune.add_argument("scenario", type=Path)
     tune.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
     tune.add_argument("--set", dest="sets", **sets)
+
+    optimal = sub.add_parser(
+        "optimal", help="the optimal-control oracle for a scenario's impact (model backend)",
+        description="Solve the recovery as an optimal-control problem on the scenario's own "
+        "model, tyres, limits and actuators (CasADi, IPOPT): first the least peak lateral "
+        "deviation, then the earliest recovery with it, from the scenario's controller's run. "
+        "Writes DIR/trajectory.parquet (a run's columns), DIR/optimal.json and "
+        "DIR/optimal.png (the optimum beside the scenario's controller).")
+    optimal.add_argument("scenario", type=Path)
+    optimal.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
+    optimal.add_argument("--set", dest="sets", **sets)
 
     paper = sub.add_parser("paper", help="reproduce the paper's Cases 1 and 2 (Figs. 2-6)")
     paper.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
@@ -232,6 +243,26 @@ def _dispatch(args: argparse.Namespace) -> int:
               f"{tuning.evaluations} runs, {tuning.generations} generations, "
               f"{tuning.wall_s:.2f} s; " + _summary("run at the scenario's sub-step", metrics)
               + f" -> {args.output}")
+        return EXIT_OK
+    if args.command == "optimal":
+        scenario = load_scenario(args.scenario, args.sets)
+        if scenario.backend != "model":
+            raise InputError(f"{args.scenario}: backend = {scenario.backend!r}: expected "
+                             "'model' (the oracle solves the model backend's recovery; "
+                             "--set backend=model takes the scenario's collision.vx0, vy0, wz0 "
+                             "or striker on the path Y = 0)")
+        _say_if_compiling()
+        from postcrash.optimal import solve, write_optimal
+
+        result = solve(scenario)
+        write_optimal(result, args.output)
+        r, warm = result.record, result.record["warm_start"]
+        ttr = r["time_to_recovery_s"]
+        print(f"{scenario.name}: oracle {r['status']} in {r['solve_s']:.1f} s, peak lateral "
+              f"deviation {r['peak_lateral_deviation_m']:.3f} m ({warm['control']}: "
+              f"{warm['peak_lateral_deviation_m']:.3f} m), recoverable "
+              f"{ {True: 'yes', False: 'no', None: 'unknown'}[r['recoverable']]}"
+              + (f" after {ttr:.2f} s" if ttr is not None else "") + f" -> {args.output}")
         return EXIT_OK
     if args.command == "paper":
         _say_if_compiling()

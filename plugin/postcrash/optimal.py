@@ -443,3 +443,21 @@ def _finite(record):
         return None
     return record
 
+
+
+def write_optimal(result: OracleResult, target) -> None:
+    """``trajectory.parquet`` (a run's columns, the wheel brakes beside), ``optimal.json`` and
+    ``optimal.png`` (the optimum beside the scenario's own controller), all or nothing."""
+    from postcrash.outputs import output_dir, write_json, write_table
+    from postcrash.plots import plot_optimal
+
+    record = result.record
+    with output_dir(target) as folder:
+        write_table(folder / "trajectory.parquet", result.trajectory)
+        write_json(folder / "optimal.json", record)
+        warm = record["warm_start"]
+        plot_optimal(result.trajectory, result.warm_start, warm["control"],
+                     f"{result.scenario.name}: the oracle (peak |e_y| "
+                     f"{record['peak_lateral_deviation_m']:.3g} m, {record['status']}) beside "
+                     f"{warm['control']} ({warm['peak_lateral_deviation_m']:.3g} m)",
+                     folder / "optimal.png")

@@ -154,3 +154,29 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
     ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{title}: top-down view, lanes and traces")
     ax.legend(fontsize=8, loc="upper right")
     _save(fig, path)
+
+
+def plot_optimal(optimum: dict[str, np.ndarray], controller: dict[str, np.ndarray],
+                 controller_label: str, title: str, path: Path) -> None:
+    """The optimal-control oracle's optimum beside the scenario's own controller: lateral
+    error, yaw rate, steering, and the brakes (the four wheel brakes, or a negative axle force)
+    against time."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
+    (ax_ey, ax_wz), (ax_d, ax_b) = axes
+    for tr, label, style in ((controller, controller_label, "--"), (optimum, "oracle", "-")):
+        ax_ey.plot(tr["t"], tr["lateral_error"], style, label=label)
+        ax_wz.plot(tr["t"], tr["wz"], style, label=label)
+        ax_d.plot(tr["t"], np.degrees(tr["steer"]), style, label=label)
+        ax_b.plot(tr["t"], np.maximum(-tr["force"], 0.0), style, label=f"{label}: axle brake")
+    for name in ("brake_fl", "brake_fr", "brake_rl", "brake_rr"):
+        if name in optimum:
+            ax_b.plot(optimum["t"], optimum[name], lw=0.9, label=f"oracle: {name[6:]}")
+    ax_ey.set(ylabel="e_y [m]", title="(a) Lateral error")
+    ax_wz.set(ylabel="wz [rad/s]", title="(b) Yaw rate")
+    ax_d.set(xlabel="t [s]", ylabel="δ [deg]", title="(c) Steering angle")
+    ax_b.set(xlabel="t [s]", ylabel="brake [N]", title="(d) Brakes")
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    _save(fig, path)
