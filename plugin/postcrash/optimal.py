@@ -8,9 +8,12 @@ tractive force F and, with wheel brakes, the four B_w; trapezoidal collocation o
 1. the least peak |e_y| (an epigraph variable P, −P ≤ e_y ≤ P at every node), from the
    scenario's own controller's run as the initial guess, so that a converged optimum is never
    worse than that controller;
-2. with the peak held to it (plus ``PEAK_SLACK_M``), the earliest recovery: two phases, the
-   first of free length T, the second to the end inside the recovered thresholds (§4, each
-   times ``THRESHOLD_MARGIN`` so that they hold between the nodes too); minimise T.
+2. with the peak held to it (plus ``PEAK_SLACK_M``), the earliest recovery: whether the car
+   can be inside the recovered thresholds (§4, each times ``THRESHOLD_MARGIN`` so that they
+   hold between the nodes too) from a node to the end, by bisection on the node, on stage
+   1's grid (its optimum is feasible there). (The recovery time as a free variable, two
+   phases scaled by it, couples every interval and stalled IPOPT: measured, 500 iterations
+   in 71 s without converging on an impact stage 1 solves in 5 s.)
 
 It knows the whole future: a bound for the model, not a controller.
 """
@@ -34,10 +37,13 @@ from postcrash.takeover import Takeover
 
 # The grid: stage 1 takes the duration in NODES intervals growing geometrically from
 # FIRST_STEP_S (the impact's spin is fast, the drive after it slow: 20 s from 20 ms to 0.2 s);
-# stage 2 its two phases in RECOVERY_NODES intervals each, even.
+# stage 2 takes the same grid.
 NODES = 200
 FIRST_STEP_S = 0.02
-RECOVERY_NODES = (100, 100)
+# Stage 2's bisection: halvings of the nodes the earliest recovery lies in, and the
+# iterations a feasibility solve may take before it counts as no recovery from there.
+BISECTIONS = 4
+RECOVERY_ITERATIONS = 100
 PEAK_SLACK_M = 0.01  # m: stage 2 holds the peak to stage 1's plus this
 THRESHOLD_MARGIN = 0.95  # stage 2's thresholds, times this: they hold between nodes too
 # Inputs' squares, normalised by their limits and the duration, at this weight: it makes the
@@ -244,43 +250,70 @@ class Oracle:
         value, stats = _solve(opti)
         return Solution(guess.t, value(x), value(u)), float(value(peak)), stats
 
-    def earliest_recovery(self, guess: Solution, peak_m: float,
-                          t_guess: float) -> tuple[Solution, dict]:
-        """Stage 2: the earliest T after which the recovered thresholds hold to the end, with
-        |e_y| ≤ ``peak_m`` throughout; the guess is stage 1's, T's from ``t_guess``."""
-        th = self.thresholds
-        n1, n2 = RECOVERY_NODES
-        hold = th.hold_s
-        t_guess = min(max(t_guess, 0.05 * self.duration), self.duration - hold)
-        opti = ca.Opti()
-        t_rec = opti.variable()
-        x1, u1, h1 = self._phase(opti, n1, t_rec)
-        x2, u2, h2 = self._phase(opti, n2, self.duration - t_rec, first=x1[:, -1])
-        opti.subject_to(opti.bounded(0.0, t_rec, self.duration - hold))
-        for x in (x1, x2):
-            opti.subject_to(opti.bounded(-peak_m, x[EY, :], peak_m))
-        # The heading to recover: the turn of the path nearest stage 1's end (a car that spun
-        # a whole turn is back on its heading).
-        turns = 2.0 * math.pi * round(float(guess.x[EPSI, -1]) / (2.0 * math.pi))
-        m = THRESHOLD_MARGIN
-        opti.subject_to(opti.bounded(-m * th.lateral_error_m, x2[EY, :], m * th.lateral_error_m))
+    def _recovered_from(self, x) -> tuple[list, float]:
+        """(the bounds the recovered thresholds put on (e_y, e_ψ, wz) rows of states x, each
+        times THRESHOLD_MARGIN, as (row, low, high)) for the turn of the path nearest ψ at
+        x's end (a car that spun a whole turn is back on its heading)."""
+        th, m = self.thresholds, THRESHOLD_MARGIN
+        turns = 2.0 * math.pi * round(float(x[EPSI, -1]) / (2.0 * math.pi))
         heading = m * math.radians(th.heading_error_deg)
-        opti.subject_to(opti.bounded(turns - heading, x2[EPSI, :], turns + heading))
-        opti.subject_to(opti.bounded(-m * th.yaw_rate_rad_s, x2[WZ, :], m * th.yaw_rate_rad_s))
-        opti.minimize(t_rec + self._effort(u1, h1) + self._effort(u2, h2))
-        t1 = np.linspace(0.0, t_guess, n1 + 1)
-        t2 = np.linspace(t_guess, self.duration, n2 + 1)
-        for x, u, t in ((x1, u1, t1), (x2, u2, t2)):
-            gx, gu = guess.at(t)
-            opti.set_initial(x, gx)
-            opti.set_initial(u, guess.at(0.5 * (t[1:] + t[:-1]))[1])
-        opti.set_initial(t_rec, t_guess)
-        value, stats = _solve(opti)
-        t_found = float(value(t_rec))
-        t = np.concatenate([np.linspace(0.0, t_found, n1 + 1),
-                            np.linspace(t_found, self.duration, n2 + 1)[1:]])
-        return Solution(t, np.hstack([value(x1), value(x2)[:, 1:]]),
-                        np.hstack([value(u1), value(u2)])), stats
+        return [(EY, -m * th.lateral_error_m, m * th.lateral_error_m),
+                (EPSI, turns - heading, turns + heading),
+                (WZ, -m * th.yaw_rate_rad_s, m * th.yaw_rate_rad_s)]
+
+    def first_recovered_node(self, solution: Solution) -> int | None:
+        """The first node from which the solution stays inside the thresholds (times the
+        margin) to the end, with the hold left; None if there is none."""
+        inside = np.ones(len(solution.t), dtype=bool)
+        for row, low, high in self._recovered_from(solution.x):
+            inside &= (solution.x[row] >= low) & (solution.x[row] <= high)
+        outside = np.flatnonzero(~inside)
+        k = int(outside[-1]) + 1 if len(outside) else 0
+        latest = self.duration - self.thresholds.hold_s
+        return k if k < len(solution.t) and solution.t[k] <= latest + 1e-9 else None
+
+    def recovery_from(self, guess: Solution, peak_m: float,
+                      k: int) -> tuple[Solution, dict]:
+        """Whether the car can recover from node k on (of the guess's grid, stage 1's): the
+        recovered thresholds from there to the end, |e_y| ≤ ``peak_m`` throughout, the least
+        effort."""
+        opti = ca.Opti()
+        x, u, h = self._phase(opti, len(guess.t) - 1, self.duration, widths=np.diff(guess.t))
+        opti.subject_to(opti.bounded(-peak_m, x[EY, :], peak_m))
+        for row, low, high in self._recovered_from(guess.x):
+            opti.subject_to(opti.bounded(low, x[row, k:], high))
+        opti.minimize(self._effort(u, h))
+        opti.set_initial(x, guess.x)
+        opti.set_initial(u, guess.u)
+        value, stats = _solve(opti, RECOVERY_ITERATIONS)
+        return Solution(guess.t, value(x), value(u)), stats
+
+    def earliest_recovery(self, guess: Solution,
+                          peak_m: float) -> tuple[Solution | None, list[dict]]:
+        """Stage 2: (the solution recovered earliest, each solve's stats) by bisection on the
+        nodes before the first the guess (stage 1's optimum) recovers from, or before the
+        last that leaves the hold; (None, ...) where no recovery is found from there."""
+        k_hi = self.first_recovered_node(guess)
+        solution, tried = guess, []
+        if k_hi is None:
+            latest = self.duration - self.thresholds.hold_s
+            k_hi = int(np.searchsorted(guess.t, latest + 1e-9)) - 1
+            solution, stats = self.recovery_from(guess, peak_m, k_hi)
+            tried.append({"t_s": float(guess.t[k_hi]), **stats})
+            if not stats["converged"]:
+                return None, tried
+        k_lo = 0
+        for _ in range(BISECTIONS):
+            if k_hi - k_lo <= 1:
+                break
+            mid = (k_lo + k_hi) // 2
+            candidate, stats = self.recovery_from(solution, peak_m, mid)
+            tried.append({"t_s": float(guess.t[mid]), **stats})
+            if stats["converged"]:
+                solution, k_hi = candidate, mid
+            else:
+                k_lo = mid
+        return solution, tried
 
     def log(self, solution: Solution) -> dict[str, np.ndarray]:
         """The solution as a run's trajectory (``runner.TRAJECTORY_COLUMNS``, every
@@ -307,9 +340,10 @@ class Oracle:
                                           tr["heading_error"], self.thresholds))
 
 
-def _solve(opti: ca.Opti):
+def _solve(opti: ca.Opti, max_iter: int | None = None):
     """IPOPT on the problem; (the value of an expression at its last iterate, its stats)."""
-    opti.solver("ipopt", {"expand": True, "print_time": False}, dict(_IPOPT))
+    options = dict(_IPOPT) if max_iter is None else {**_IPOPT, "max_iter": max_iter}
+    opti.solver("ipopt", {"expand": True, "print_time": False}, options)
     try:
         sol = opti.solve()
         value = sol.value
@@ -364,12 +398,8 @@ def solve(scenario: Scenario) -> OracleResult:
     converged = stats["converged"]
     result, recovery_stats = solution, None
     if converged:
-        first = oracle.metrics(oracle.log(solution))
-        t_guess = first["time_to_recovery_s"] or warm_metrics["time_to_recovery_s"] \
-            or scenario.duration - scenario.metrics.hold_s
-        recovery, recovery_stats = oracle.earliest_recovery(solution, peak_m + PEAK_SLACK_M,
-                                                            t_guess)
-        if recovery_stats["converged"]:
+        recovery, recovery_stats = oracle.earliest_recovery(solution, peak_m + PEAK_SLACK_M)
+        if recovery is not None:
             result = recovery
     trajectory = oracle.log(result)
     metrics = oracle.metrics(trajectory)
@@ -389,7 +419,7 @@ def solve(scenario: Scenario) -> OracleResult:
         "time_to_recovery_s": metrics["time_to_recovery_s"] if better and metrics["recovered"]
         else warm_metrics["time_to_recovery_s"],
         "status": stats["status"],
-        "recovery_status": recovery_stats["status"] if recovery_stats else None,
+        "recovery_solves": recovery_stats,
         "solve_s": time.perf_counter() - started,
         "source": "oracle" if better else "warm start",
         "attempts": attempts,
@@ -401,8 +431,7 @@ def solve(scenario: Scenario) -> OracleResult:
                        "status": warm_metrics["status"]},
         "limits": asdict(oracle.limits),
         "wheel_brakes": oracle.brakes,
-        "grid": {"nodes": NODES, "first_step_s": FIRST_STEP_S,
-                 "recovery_nodes": list(RECOVERY_NODES), "smooth_mps": SMOOTH_MPS},
+        "grid": {"nodes": NODES, "first_step_s": FIRST_STEP_S, "smooth_mps": SMOOTH_MPS},
         "metrics": metrics,
     }
     return OracleResult(scenario, _finite(record), trajectory, warm, warm_metrics)
