@@ -123,3 +123,24 @@ def test_a_bad_key_is_refused_naming_it(capsys):
                "/nonexistent/x", "--set", "control.max_steer_rad=-1"])
     assert rc == 2
     assert "max_steer_rad" in capsys.readouterr().err
+
+
+def test_a_batch_adds_the_oracles_columns_to_the_runs_that_failed(tmp_path):
+    from postcrash.batch import run_batch
+
+    experiment = tmp_path / "oracle.toml"
+    experiment.write_text(
+        f'base = "{REPO / "scenarios" / "paper_case2_generalized.toml"}"\n'
+        'runs = 1\nseed = 3\noracle = "failed"\n[vary]\n'
+        '"collision.vy0" = {uniform = [9.0, 11.0]}\n'
+        '"control.kind" = {grid = ["heuristic", "none"]}\n')
+    result = run_batch(experiment, tmp_path / "out")
+    table = pq.read_table(tmp_path / "out" / "results.parquet").to_pydict()
+    for recovered, converged in zip(table["recovered"], table["oracle_converged"],
+                                    strict=True):
+        # The paper's law recovers these impacts: the oracle is solved for the failures alone.
+        assert (converged is None) == recovered
+    none = [g for g in result["groups"] if g["point"]["control.kind"] == "none"][0]["oracle"]
+    assert none["oracle_converged"] == 1 and none["recoverable"] == 1
+    assert none["recovered_of_recoverable"] == 0.0
+    assert none["peak_minus_oracle_m"]["p50"] > 0.0

@@ -396,6 +396,7 @@ def solve(scenario: Scenario) -> OracleResult:
         if stats["converged"]:
             break
     converged = stats["converged"]
+    peak_solve_s = time.perf_counter() - started
     result, recovery_stats = solution, None
     if converged:
         recovery, recovery_stats = oracle.earliest_recovery(solution, peak_m + PEAK_SLACK_M)
@@ -421,6 +422,7 @@ def solve(scenario: Scenario) -> OracleResult:
         "status": stats["status"],
         "recovery_solves": recovery_stats,
         "solve_s": time.perf_counter() - started,
+        "peak_solve_s": peak_solve_s,  # the warm start's run and stage 1, of solve_s
         "source": "oracle" if better else "warm start",
         "attempts": attempts,
         "nlp_peak_m": peak_m,

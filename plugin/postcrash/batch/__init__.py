@@ -7,6 +7,7 @@ from pathlib import Path
 
 from postcrash.batch import execute
 from postcrash.batch.experiment import load_experiment
+from postcrash.batch.oracle import add_oracle
 from postcrash.batch.progress import Progress
 from postcrash.batch.report import figures, summary
 from postcrash.batch.store import ResultStore
@@ -20,6 +21,10 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     experiment = load_experiment(path)
     if "backend" in experiment.keys:
         raise InputError(f"{path}: vary.backend: expected a fixed backend (the base's)")
+    if experiment.spec.oracle != "none" and experiment.base.backend != "model":
+        raise InputError(f"{path}: oracle = {experiment.spec.oracle!r}: the oracle solves the "
+                         f"model backend's recovery, the base's backend is "
+                         f"{experiment.base.backend!r} (expected oracle = \"none\")")
     if workers < 1:
         raise InputError(f"--workers {workers}: expected at least 1")
     plan = experiment.plan()
@@ -51,8 +56,24 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
             fn = execute.work(model, str(path), base, keep, None)
             execute.run_in_pool(tasks, fn, on_rows, workers)
     table = store.merge()
+    if experiment.spec.oracle != "none":
+        table = add_oracle(table, experiment.spec.oracle, _scenario_of(experiment, plan),
+                           store.results)
     grid = {k: d.grid for k, d in experiment.spec.vary.items() if d.grid is not None}
     result = summary(table, grid)
     write_json(target / "summary.json", result)
     figures(table, experiment.keys, target, experiment.base.name, grid)
     return result
+
+
+def _scenario_of(experiment, plan):
+    """A run's scenario by its id, as its worker validated it."""
+    from postcrash.scenario import validate
+
+    runs = {run.run_id: run for run in plan}
+
+    def scenario(run_id: str):
+        _, _, data, _ = experiment.item(runs[run_id])
+        return validate(data, str(experiment.base_path), base=experiment.base_path.parent)
+
+    return scenario

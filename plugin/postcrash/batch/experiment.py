@@ -12,6 +12,7 @@ import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -88,6 +89,9 @@ class ExperimentFile(BaseModel):
     vary: dict[str, Distribution] = {}
     chunk_size: int = Field(default=250, ge=1)  # model backend: runs a kernel call
     keep_runs: bool = False  # host backends: keep each run's folder under DIR/runs/
+    # The optimal-control oracle (DESIGN §3.11, model backend) for the runs that did not
+    # recover, for all, or for none: its columns beside theirs.
+    oracle: Literal["failed", "all", "none"] = "none"
 
 
 @dataclass(frozen=True)

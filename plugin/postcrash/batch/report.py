@@ -23,6 +23,8 @@ import pyarrow.compute as pc  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from postcrash.batch.oracle import oracle_statistics  # noqa: E402
+
 Grid = Mapping[str, Sequence]  # each grid key's values, in the experiment file's order
 _CMAP = "viridis"
 _NOT_RECOVERED = "lightgray"
@@ -153,6 +155,9 @@ def summary(table: pa.Table, grid: Grid | None = None) -> dict:
     grid point, its keys' values under ``point``. Impacts from a striker add the recovered
     runs by delta-V (``by_delta_v``, also a group's)."""
     result = _statistics(table)
+    oracle = "oracle_status" in table.column_names
+    if oracle:
+        result["oracle"] = oracle_statistics(table)
     dv = _delta_v(_finished(table))
     edges = _delta_v_edges(dv) if dv is not None else None
     if edges is not None:
@@ -162,6 +167,8 @@ def summary(table: pa.Table, grid: Grid | None = None) -> dict:
         for point in grid_points(grid):
             here = table.filter(_at(table, point))
             group = {"point": point, **_statistics(here)}
+            if oracle:
+                group["oracle"] = oracle_statistics(here)
             if edges is not None:
                 group["by_delta_v"] = _by_delta_v(here, edges)
             result["groups"].append(group)
@@ -179,6 +186,13 @@ def group_lines(result: dict) -> list[str]:
         text += ", median time to recovery " + (f"{p50:.1f} s" if p50 is not None else "-")
         if group["errors"]:
             text += f", {group['errors']} error" + ("s" if group["errors"] > 1 else "")
+        if "oracle" in group:
+            o, share = group["oracle"], group["oracle"]["recovered_of_recoverable"]
+            gap = o["peak_minus_oracle_m"]["p50"]
+            text += (f"; of {o['recoverable']} recoverable impacts (oracle) recovered "
+                     + (f"{share:.1%}" if share is not None else "-")
+                     + ", peak deviation above the oracle's: median "
+                     + (f"{gap:.2f} m" if gap is not None else "-"))
         lines.append(text)
     return lines
 
