@@ -41,9 +41,11 @@ from postcrash.takeover import Takeover
 NODES = 200
 FIRST_STEP_S = 0.02
 # Stage 2's bisection: halvings of the nodes the earliest recovery lies in, and the
-# iterations a feasibility solve may take before it counts as no recovery from there.
-BISECTIONS = 4
-RECOVERY_ITERATIONS = 100
+# iterations a feasibility solve may take before it counts as no recovery from there (the
+# feasible ones measured took 12-140, most under 60; the infeasible ones are the cost): the
+# time to recovery found is an upper bound of the earliest, to within the last halving.
+BISECTIONS = 3
+RECOVERY_ITERATIONS = 60
 PEAK_SLACK_M = 0.01  # m: stage 2 holds the peak to stage 1's plus this
 THRESHOLD_MARGIN = 0.95  # stage 2's thresholds, times this: they hold between nodes too
 # Inputs' squares, normalised by their limits and the duration, at this weight: it makes the
@@ -54,7 +56,7 @@ FORCE_SCALE_N = 1000.0  # the NLP's forces in kN
 # saturating tyres keep a lateral capacity to divide by.
 CIRCLE_MARGIN = 0.98
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-_IPOPT = {"print_level": 0, "sb": "yes", "max_iter": 500, "tol": 1e-6,
+_IPOPT = {"print_level": 0, "sb": "yes", "max_iter": 300, "tol": 1e-6,
           "acceptable_tol": 1e-4, "acceptable_iter": 10}
 BRAKE_COLUMNS = ("brake_fl", "brake_fr", "brake_rl", "brake_rr")
 # State rows of the NLP.
