@@ -56,6 +56,7 @@ FORCE_SCALE_N = 1000.0  # the NLP's forces in kN
 # saturating tyres keep a lateral capacity to divide by.
 CIRCLE_MARGIN = 0.98
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_OFF = 1e4  # how far a threshold switched off moves its bounds (m, rad, rad/s)
 _IPOPT = {"print_level": 0, "sb": "yes", "max_iter": 300, "tol": 1e-6,
           "acceptable_tol": 1e-4, "acceptable_iter": 10}
 BRAKE_COLUMNS = ("brake_fl", "brake_fr", "brake_rl", "brake_rr")
@@ -238,19 +239,29 @@ class Oracle:
         weights = ca.DM([1.0 / s ** 2 for s in scales])
         return REGULARISATION / self.duration * ca.sum2(h * ca.mtimes(weights.T, u ** 2))
 
-    def least_peak(self, guess: Solution) -> tuple[Solution, float, dict]:
-        """Stage 1: (the solution, its peak P, IPOPT's stats)."""
-        opti = ca.Opti()
-        n = len(guess.t) - 1
-        x, u, h = self._phase(opti, n, self.duration, widths=np.diff(guess.t))
-        peak = opti.variable()
-        opti.subject_to(opti.bounded(-peak, x[EY, :], peak))
-        opti.minimize(peak + self._effort(u, h))
-        opti.set_initial(x, guess.x)
-        opti.set_initial(u, guess.u)
-        opti.set_initial(peak, guess.peak_m())
-        value, stats = _solve(opti)
-        return Solution(guess.t, value(x), value(u)), float(value(peak)), stats
+    def least_peak(self, guesses) -> tuple[Solution, float, list[dict]]:
+        """Stage 1: (the solution, its peak P, each attempt's stats) from the first of
+        ``guesses`` ((name, Solution) pairs, on one grid, made as they are needed) it
+        converges from; the last attempt's where none converges. One NLP, solved again from
+        each guess."""
+        opti, attempts = None, []
+        for name, guess in guesses:
+            if opti is None:
+                opti = ca.Opti()
+                x, u, h = self._phase(opti, len(guess.t) - 1, self.duration,
+                                      widths=np.diff(guess.t))
+                peak = opti.variable()
+                opti.subject_to(opti.bounded(-peak, x[EY, :], peak))
+                opti.minimize(peak + self._effort(u, h))
+                _configure(opti)
+            opti.set_initial(x, guess.x)
+            opti.set_initial(u, guess.u)
+            opti.set_initial(peak, guess.peak_m())
+            value, stats = _solve(opti)
+            attempts.append({"guess": name, **stats})
+            if stats["converged"]:
+                break
+        return Solution(guess.t, value(x), value(u)), float(value(peak)), attempts
 
     def _recovered_from(self, x) -> tuple[list, float]:
         """(the bounds the recovered thresholds put on (e_y, e_ψ, wz) rows of states x, each
@@ -274,43 +285,57 @@ class Oracle:
         latest = self.duration - self.thresholds.hold_s
         return k if k < len(solution.t) and solution.t[k] <= latest + 1e-9 else None
 
-    def recovery_from(self, guess: Solution, peak_m: float,
-                      k: int) -> tuple[Solution, dict]:
-        """Whether the car can recover from node k on (of the guess's grid, stage 1's): the
-        recovered thresholds from there to the end, |e_y| ≤ ``peak_m`` throughout, the least
-        effort."""
-        opti = ca.Opti()
-        x, u, h = self._phase(opti, len(guess.t) - 1, self.duration, widths=np.diff(guess.t))
-        opti.subject_to(opti.bounded(-peak_m, x[EY, :], peak_m))
-        for row, low, high in self._recovered_from(guess.x):
-            opti.subject_to(opti.bounded(low, x[row, k:], high))
-        opti.minimize(self._effort(u, h))
-        opti.set_initial(x, guess.x)
-        opti.set_initial(u, guess.u)
-        value, stats = _solve(opti, RECOVERY_ITERATIONS)
-        return Solution(guess.t, value(x), value(u)), stats
-
     def earliest_recovery(self, guess: Solution,
                           peak_m: float) -> tuple[Solution | None, list[dict]]:
-        """Stage 2: (the solution recovered earliest, each solve's stats) by bisection on the
+        """Stage 2: (the solution recovered earliest, each probe's stats) by bisection on the
         nodes before the first the guess (stage 1's optimum) recovers from, or before the
-        last that leaves the hold; (None, ...) where no recovery is found from there."""
+        last that leaves the hold; (None, ...) where no recovery is found from there.
+
+        A probe asks whether the car can recover from node k on: the recovered thresholds
+        from there to the end, |e_y| ≤ ``peak_m`` throughout, the least effort. One NLP, the
+        thresholds switched on from node k by a parameter, solved again for each k."""
+        opti = ca.Opti()
+        x, u, h = self._phase(opti, len(guess.t) - 1, self.duration, widths=np.diff(guess.t))
+        bound = opti.parameter()  # the peak held, or none (_OFF)
+        opti.subject_to(opti.bounded(-bound, x[EY, :], bound))
+        off = opti.parameter(1, len(guess.t))  # 1 before node k, 0 from it on
+        for row, low, high in self._recovered_from(guess.x):
+            opti.subject_to(opti.bounded(low - _OFF * off, x[row, :], high + _OFF * off))
+        opti.minimize(self._effort(u, h))
+
+        def probe(k: int, start: Solution, max_iter: int,
+                  peak: float = peak_m) -> tuple[Solution, dict]:
+            opti.set_value(bound, peak)
+            opti.set_value(off, (np.arange(len(guess.t)) < k).astype(float))
+            opti.set_initial(x, start.x)
+            opti.set_initial(u, start.u)
+            value, stats = _solve(opti)
+            tried.append({"t_s": float(guess.t[k]), "max_iter": max_iter,
+                          "peak_held": peak < _OFF, **stats})
+            return Solution(guess.t, value(x), value(u)), stats
+
+        tried: list[dict] = []
+        solution = guess
         k_hi = self.first_recovered_node(guess)
-        solution, tried = guess, []
-        if k_hi is None:
+        if k_hi is None:  # whether a recovery exists at all: full solves
             latest = self.duration - self.thresholds.hold_s
             k_hi = int(np.searchsorted(guess.t, latest + 1e-9)) - 1
-            solution, stats = self.recovery_from(guess, peak_m, k_hi)
-            tried.append({"t_s": float(guess.t[k_hi]), **stats})
+            _configure(opti)
+            solution, stats = probe(k_hi, guess, _IPOPT["max_iter"])
             if not stats["converged"]:
-                return None, tried
+                # None holding the least peak: any recovery, the peak free (it is the
+                # earliest of those that the bisection then finds, at a larger peak).
+                solution, stats = probe(k_hi, guess, _IPOPT["max_iter"], _OFF)
+                peak_m = _OFF
+                if not stats["converged"]:
+                    return None, tried
+        _configure(opti, RECOVERY_ITERATIONS)
         k_lo = 0
         for _ in range(BISECTIONS):
             if k_hi - k_lo <= 1:
                 break
             mid = (k_lo + k_hi) // 2
-            candidate, stats = self.recovery_from(solution, peak_m, mid)
-            tried.append({"t_s": float(guess.t[mid]), **stats})
+            candidate, stats = probe(mid, solution, RECOVERY_ITERATIONS, peak_m)
             if stats["converged"]:
                 solution, k_hi = candidate, mid
             else:
@@ -342,10 +367,15 @@ class Oracle:
                                           tr["heading_error"], self.thresholds))
 
 
-def _solve(opti: ca.Opti, max_iter: int | None = None):
-    """IPOPT on the problem; (the value of an expression at its last iterate, its stats)."""
+def _configure(opti: ca.Opti, max_iter: int | None = None) -> None:
+    """IPOPT for the problem (its derivatives are generated here, once: a second or two)."""
     options = dict(_IPOPT) if max_iter is None else {**_IPOPT, "max_iter": max_iter}
     opti.solver("ipopt", {"expand": True, "print_time": False}, options)
+
+
+def _solve(opti: ca.Opti):
+    """IPOPT on the problem from its initial values; (the value of an expression at its last
+    iterate, its stats)."""
     try:
         sol = opti.solve()
         value = sol.value
@@ -389,38 +419,43 @@ def solve(scenario: Scenario) -> OracleResult:
     oracle = Oracle(scenario)
     nodes = grid(scenario.duration)
     warm, warm_metrics = controller_run(scenario)
-    attempts = []
-    for kind in (scenario.control.kind,
-                 *(k for k in FALLBACK_GUESSES if k != scenario.control.kind)):
-        run = warm if kind == scenario.control.kind else controller_run(scenario, kind)[0]
-        solution, peak_m, stats = oracle.least_peak(oracle.guess(run, nodes))
-        attempts.append({"guess": kind, **stats})
-        if stats["converged"]:
-            break
+
+    def guesses():
+        for kind in (scenario.control.kind,
+                     *(k for k in FALLBACK_GUESSES if k != scenario.control.kind)):
+            run = warm if kind == scenario.control.kind else controller_run(scenario, kind)[0]
+            yield kind, oracle.guess(run, nodes)
+
+    solution, peak_m, attempts = oracle.least_peak(guesses())
+    stats = attempts[-1]
     converged = stats["converged"]
     peak_solve_s = time.perf_counter() - started
-    result, recovery_stats = solution, None
+    recovery, recovery_stats = None, None
     if converged:
         recovery, recovery_stats = oracle.earliest_recovery(solution, peak_m + PEAK_SLACK_M)
-        if recovery is not None:
-            result = recovery
-    trajectory = oracle.log(result)
+    least = oracle.metrics(oracle.log(solution))
+    trajectory = oracle.log(recovery if recovery is not None else solution)
     metrics = oracle.metrics(trajectory)
     warm_peak = warm_metrics["peak_lateral_deviation_m"]
     # A local optimum from another guess may be worse than the warm start: then the warm start
     # is the better bound (it is feasible: within the same limits).
-    better = converged and metrics["peak_lateral_deviation_m"] <= warm_peak
-    recoverable = bool(metrics["recovered"] and better) or bool(warm_metrics["recovered"])
+    better = converged and least["peak_lateral_deviation_m"] <= warm_peak
+    found = converged and bool(metrics["recovered"])
+    recoverable = found or bool(warm_metrics["recovered"])
+    warm_ttr = warm_metrics["time_to_recovery_s"]
+    ttr = metrics["time_to_recovery_s"] if found else None
     record = {
         "scenario": scenario.name,
         "converged": converged,
-        "peak_lateral_deviation_m": metrics["peak_lateral_deviation_m"] if better
-        else warm_peak,
+        "peak_lateral_deviation_m": least["peak_lateral_deviation_m"] if better else warm_peak,
         # Whether a recovery exists within the duration: found (by the oracle or the
-        # controller), or not found by a converged oracle; None where it did not converge.
+        # controller), or not found by a converged oracle (a local solver's answer); None
+        # where it did not converge.
         "recoverable": recoverable if converged or recoverable else None,
-        "time_to_recovery_s": metrics["time_to_recovery_s"] if better and metrics["recovered"]
-        else warm_metrics["time_to_recovery_s"],
+        "time_to_recovery_s": min(t for t in (ttr, warm_ttr) if t is not None)
+        if ttr is not None or warm_ttr is not None else None,
+        # The peak of the trajectory written: the least one, unless no recovery holds it.
+        "recovery_peak_lateral_deviation_m": metrics["peak_lateral_deviation_m"],
         "status": stats["status"],
         "recovery_solves": recovery_stats,
         "solve_s": time.perf_counter() - started,
