@@ -40,6 +40,7 @@ from postcrash.takeover import Takeover
 # stage 2 takes the same grid.
 NODES = 200
 FIRST_STEP_S = 0.02
+COARSE_NODES, COARSE_FIRST_STEP_S = 100, 0.04  # the last resort's grid (``solve``)
 # Stage 2's bisection: halvings of the nodes the earliest recovery lies in, and the
 # iterations a feasibility solve may take before it counts as no recovery from there (the
 # feasible ones measured took 12-140, most under 60; the infeasible ones are the cost): the
@@ -144,6 +145,14 @@ class Solution:
 
     def peak_m(self) -> float:
         return float(np.abs(self.x[EY]).max())
+
+    def refined(self, t: np.ndarray) -> Solution:
+        """The solution on nodes t (a finer grid), as a guess: the states at the nodes, the
+        inputs of each new interval's middle, the steering integrated from its rate."""
+        x, _ = self.at(t)
+        u = self.at(0.5 * (t[1:] + t[:-1]))[1]
+        x[DELTA] = np.concatenate([[0.0], np.cumsum(u[0] * np.diff(t))])
+        return Solution(t, x, u)
 
 
 class Oracle:
@@ -420,13 +429,27 @@ def solve(scenario: Scenario) -> OracleResult:
     nodes = grid(scenario.duration)
     warm, warm_metrics = controller_run(scenario)
 
+    runs = {scenario.control.kind: warm}
+
     def guesses():
         for kind in (scenario.control.kind,
                      *(k for k in FALLBACK_GUESSES if k != scenario.control.kind)):
-            run = warm if kind == scenario.control.kind else controller_run(scenario, kind)[0]
-            yield kind, oracle.guess(run, nodes)
+            if kind not in runs:
+                runs[kind] = controller_run(scenario, kind)[0]
+            yield kind, oracle.guess(runs[kind], nodes)
 
     solution, peak_m, attempts = oracle.least_peak(guesses())
+    if not attempts[-1]["converged"]:
+        # The last resort: the first fallback guess on a coarse grid, its optimum (or last
+        # iterate) refined onto the grid (measured: two of three impacts no guess converged
+        # from on 200 nodes converge so).
+        coarse = grid(scenario.duration, COARSE_NODES, COARSE_FIRST_STEP_S)
+        start, _, tried = oracle.least_peak(
+            [(f"{FALLBACK_GUESSES[0]}, coarse", oracle.guess(runs[FALLBACK_GUESSES[0]],
+                                                             coarse))])
+        solution, peak_m, refined = oracle.least_peak([("coarse, refined",
+                                                        start.refined(nodes))])
+        attempts += tried + refined
     stats = attempts[-1]
     converged = stats["converged"]
     peak_solve_s = time.perf_counter() - started
