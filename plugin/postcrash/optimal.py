@@ -369,6 +369,24 @@ class Oracle:
                                for i, name in enumerate(BRAKE_COLUMNS)})
         return trajectory
 
+    def unfaded_impulse_ns(self, trajectory: dict[str, np.ndarray]) -> float:
+        """How far leaving the brakes' fade out of the NLP moves it from the kernel: the
+        braking impulse (N·s, all wheels) the kernel's ``braking`` would have faded, at
+        wheels moving slower than 0.5 m/s along themselves (or backwards)."""
+        from postcrash.models import _BRAKE_FADE_MPS
+        from postcrash.vehicle import LF
+
+        tr = trajectory
+        d = tr["steer"]
+        front = tr["vx"] * np.cos(d) + (tr["vy"] + self.params[LF] * tr["wz"]) * np.sin(d)
+        speeds = (front, front, tr["vx"], tr["vx"])
+        brakes = [tr[name] for name in BRAKE_COLUMNS] if self.brakes else [0.0] * 4
+        faded = np.zeros_like(d)
+        for u, b in zip(speeds, brakes, strict=True):
+            braked = np.minimum(tr["force"] / 2.0 - b, 0.0)
+            faded += -braked * (1.0 - np.clip(u / _BRAKE_FADE_MPS, -1.0, 1.0))
+        return float(np.sum(0.5 * (faded[1:] + faded[:-1]) * np.diff(tr["t"])))
+
     def metrics(self, trajectory: dict[str, np.ndarray]) -> dict[str, object]:
         tr = trajectory
         return as_record(recovery_metrics(tr["t"], tr["vx"], tr["vy"], tr["wz"], tr["steer"],
@@ -486,6 +504,8 @@ def solve(scenario: Scenario) -> OracleResult:
         "source": "oracle" if better else "warm start",
         "attempts": attempts,
         "nlp_peak_m": peak_m,
+        "unfaded_brake_impulse_ns": oracle.unfaded_impulse_ns(trajectory)
+        if oracle.tyres != "linear" else 0.0,
         "replay": replay(scenario, trajectory) if not oracle.brakes else None,
         "warm_start": {"control": scenario.control.kind, "peak_lateral_deviation_m": warm_peak,
                        "recovered": warm_metrics["recovered"],
