@@ -39,9 +39,9 @@ def paper_cases():
             yield f"case{case}-{model}-feedback", validate(data, "paper case, feedback")
 
 
-def side_impacts(n: int, kind: str):
+def side_impacts(n: int, kind: str, first: int = 0):
     experiment = load_experiment(ENVELOPE)
-    runs = [r for r in experiment.plan() if r.point.get("control.kind") == kind][:n]
+    runs = [r for r in experiment.plan() if r.point.get("control.kind") == kind][first:first + n]
     for run in runs:
         index, run_id, data, values = experiment.item(run)
         data["name"] = f"side-impact-{run_id}"
@@ -61,6 +61,7 @@ def _line(label: str, record: dict) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--impacts", type=int, default=20, help="side impacts (200: issue 17)")
+    parser.add_argument("--first", type=int, default=0, help="the first side impact's number")
     parser.add_argument("--kind", default="feedback", help="the side impacts' controller")
     parser.add_argument("--no-paper", action="store_true", help="skip the paper's cases")
     parser.add_argument("--out", type=Path, help="JSON lines, one record a solve")
@@ -80,7 +81,7 @@ def main() -> int:
         for label, scenario in paper_cases():
             keep(label, solve(scenario).record)
     impacts = []
-    for run_id, scenario, values in side_impacts(args.impacts, args.kind):
+    for run_id, scenario, values in side_impacts(args.impacts, args.kind, args.first):
         record = solve(scenario).record
         keep(run_id, record, values)
         impacts.append(record)
