@@ -114,7 +114,8 @@ class VehicleSection(_Section):
 
     def params(self) -> VehicleParams:
         overrides = {k: v for k, v in self
-                     if k not in ("preset", "mass_scale", "length", "width") and v is not None}
+                     if k not in ("preset", "mass_scale", "length", "width", "track_m")
+                     and v is not None}
         preset = vehicle.PRESETS[self.preset]
         if self.mass_scale != 1.0:
             overrides["m"] = overrides.get("m", preset.m) * self.mass_scale

@@ -12,6 +12,7 @@ import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -106,6 +107,10 @@ class ExperimentFile(BaseModel):
         default=250, ge=1, description='[runs] Model backend: runs a kernel call.')
     keep_runs: bool = Field(
         False, description="Host backends: keep each run's folder under `DIR/runs/`.")
+    oracle: Literal["failed", "all", "none"] = Field(
+        "none", description=(
+            "The optimal-control oracle (DESIGN §3.11, model backend) for the runs that did "
+            "not recover (`failed`), for `all`, or for `none`: its columns beside theirs."))
 
 
 @dataclass(frozen=True)
