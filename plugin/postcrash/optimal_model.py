@@ -125,8 +125,14 @@ def body_rates(model: str, tyres: str, vx, vy, wz, d, f, p, brakes=None, track_m
             rear = [braking(f / 2.0 - b[i], vx, fade) for i in (2, 3)]
         fxf, fyf = _axle(tyre, vf_w, uf_w, fzf, 2.0 * p[C_AF], front, p, smooth_mps)
         fxr, fyr = _axle(tyre, vr, vx, fzr, 2.0 * p[C_AR], rear, p, smooth_mps)
+        if not reference:
+            # ``models.rolling_resistance``, outside the friction circle; faded always (its
+            # fade is continuous and the force small beside a brake's).
+            fxf = fxf + braking(-(p[MU0] + p[MU1] * uf_w * uf_w) * fzf, uf_w)
+            fxr = fxr + braking(-(p[MU0] + p[MU1] * vx * vx) * fzr, vx)
         drag = p[K_D] * vx * _abs(vx, smooth_mps)
-    rolling = 0.0 if reference else m * (p[MU0] + p[MU1] * vx * vx) * p[G]
+    # The paper's rolling term, on its linear tyres only (§3.6).
+    rolling = 0.0 if reference or tyre != LINEAR else m * (p[MU0] + p[MU1] * vx * vx) * p[G]
     dvx = (fxf * cd + fxr - fyf * sd - rolling * (cd - 1.0) - drag) / m + wz * vy
     dvy = (fxf * sd + fyf * cd + fyr - rolling * sd) / m - wz * vx
     dwz = (lf * fyf * cd - lr * fyr + lf * fxf * sd - rolling * lf * sd) / iz
