@@ -176,7 +176,7 @@ class Oracle:
         vx, vy, wz, e_y, e_psi, d = (x[i] for i in range(N_STATE))
         brakes = [FORCE_SCALE_N * u[2 + i] for i in range(4)] if self.brakes else None
         dvx, dvy, dwz = body_rates(self.model, self.tyres, vx, vy, wz, d, FORCE_SCALE_N * u[1],
-                                   self.params, brakes, self.scenario.vehicle.track_m,
+                                   self.params, brakes, self.scenario.vehicle.params().track_m,
                                    smooth_mps, fade)
         _, dey, depsi = frenet_rates(vx, vy, wz, e_y, e_psi)
         return ca.vertcat(dvx, dvy, dwz, dey, depsi, u[0])

@@ -103,7 +103,7 @@ def test_sumo_shows_every_postcrash_vehicle_where_its_model_put_it(pileup):
             i = int(np.argmin(np.abs(t - since)))
             exact = abs(t[i] - since) < 1e-6
             x, y, psi = (np.interp(since, t, tr[k]) for k in ("x", "y", "psi"))
-            xf, yf, angle = to_sumo(x, y, psi, 2.25)
+            xf, yf, angle = to_sumo(x, y, psi, record["cg_to_front_m"])
             row = rows.loc[label]
             error = math.hypot(row.vehicle_x - xf, row.vehicle_y - yf)
             assert error < (1e-6 if exact else 1e-3), (vid, label, error)
@@ -124,7 +124,8 @@ def test_a_wreck_stays_on_the_road_and_the_traffic_queues_and_changes_lanes(pile
     last = held.iloc[-1]
     assert np.ptp(held.vehicle_x.to_numpy()[-50:]) == 0.0  # not moving
     tr = pq.read_table(out / f"trajectory_{vid}.parquet").to_pydict()
-    xf, yf, angle = to_sumo(tr["x"][-1], tr["y"][-1], tr["psi"][-1], 2.25)
+    xf, yf, angle = to_sumo(tr["x"][-1], tr["y"][-1], tr["psi"][-1],
+                            dict(postcrash_vehicles(metrics))[vid]["cg_to_front_m"])
     # Where it came to rest: the log ends with its window, and a car slower than 10 km/h then is
     # held at once, or after creeping on a little (0.09 mm here).
     assert math.hypot(last.vehicle_x - xf, last.vehicle_y - yf) < 1e-3

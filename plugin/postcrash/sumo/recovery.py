@@ -352,6 +352,7 @@ class EgoRun:
         n = self.neighbourhood
         record.update({
             "vehicle": self.vid,
+            "length_m": self.length, "width_m": self.width, "cg_to_front_m": self.cg_to_front,
             "outcome": self.outcome,
             "left_road_s": self.left_road_s,
             "impact_time_s": self.impact_time,
@@ -570,10 +571,13 @@ class Recovery(StepListener):
     def close(self) -> None:
         """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
         out of the simulation's listeners."""
-        if self.run is not None and self.end_time is None:
+        if self.run is not None:
+            # Every run, those taken over after the others had ended too (a wreck struck
+            # again, a car it pushes into): each ends as it is (``finish`` is idempotent).
             for run in self._runs():
                 run.finish()
-            self.end_time = self._label
+            if self.end_time is None:
+                self.end_time = self._label
         if self._listening:
             self._listening = False
             self.sim.removeStepListener(self.getID())
