@@ -75,14 +75,8 @@ class Limits:
     min_force_n: float  # each axle's tractive force F (below 0: braking)
     max_force_n: float
     wheel_brake_n: tuple[float, float] | None  # (a front wheel's, a rear wheel's); None: off
-    max_brake_n: float  # the four wheel brakes together
+    max_brake_n: float  # each axle's two wheel brakes together (DESIGN §3.10, read per axle)
     min_speed_mps: float  # the dynamic model's domain (§3.5)
-
-
-def wheel_brakes_on(scenario: Scenario) -> bool:
-    """DESIGN §3.10: ``control.wheel_brakes``; unset, on for feedback and brake."""
-    given = scenario.control.wheel_brakes
-    return given if given is not None else scenario.control.kind in ("feedback", "brake")
 
 
 def oracle_limits(scenario: Scenario) -> Limits:
@@ -96,7 +90,7 @@ def oracle_limits(scenario: Scenario) -> Limits:
     grip = (v.tyre_d if scenario.model.tyres == "pacejka" else 1.0) * v.friction
     axle = CIRCLE_MARGIN * grip * min(fzf, fzr)
     wheel = (CIRCLE_MARGIN * grip * fzf / 2.0, CIRCLE_MARGIN * grip * fzr / 2.0) \
-        if wheel_brakes_on(scenario) else None
+        if c.spec().brakes_wheels() else None
     return Limits(
         max_steer_rad=min(c.max_steer_rad, v.max_steer_rad or math.inf),
         max_steer_rate_rad_s=min(c.max_steer_rate_rad_s, v.max_steer_rate_rad_s or math.inf),
@@ -230,8 +224,9 @@ class Oracle:
             for i, wheel in enumerate((front, front, rear, rear)):
                 # Each wheel's longitudinal force F/2 − B_w inside its friction circle.
                 opti.subject_to(opti.bounded(-wheel, u[1, :] / 2.0 - b[i, :], wheel))
-            if math.isfinite(lim.max_brake_n):
-                opti.subject_to(ca.sum1(b) <= lim.max_brake_n / FORCE_SCALE_N)
+            if math.isfinite(lim.max_brake_n):  # each axle's two, as the kernel's ESC has it
+                opti.subject_to(b[0, :] + b[1, :] <= lim.max_brake_n / FORCE_SCALE_N)
+                opti.subject_to(b[2, :] + b[3, :] <= lim.max_brake_n / FORCE_SCALE_N)
         if first is None:
             opti.subject_to(x[:, 0] == self.start)
         else:
