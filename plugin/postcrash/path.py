@@ -81,12 +81,22 @@ class ReferencePath:
                           else np.asarray(curvature, dtype=np.float64)[vertex])
 
     @classmethod
-    def smoothed(cls, points: np.ndarray, rms_m: float = SMOOTH_RMS_M) -> ReferencePath:
+    def smoothed(cls, points: np.ndarray, rms_m: float = SMOOTH_RMS_M,
+                 transition_m: float = 0.0) -> ReferencePath:
         """A lane's centreline through ``points`` (SUMO lane shapes joined along a route, an
         OpenStreetMap polyline with kinks), smoothed by a parametric cubic smoothing spline
         (scipy) whose RMS distance from the polyline is ``rms_m``, sampled every metre.
-        A straight polyline stays exactly the straight line."""
+        A straight polyline stays exactly the straight line.
+
+        ``transition_m`` > 0: the path a car can drive along the lane (a road without
+        transition curves steps its curvature from a straight to an arc, which no steering
+        follows): the polyline's points, a metre apart, averaged along it by a Gaussian of
+        this standard deviation first, and the heading and curvature both the spline's own,
+        so that they agree (κ = dθ/ds). It cuts an arc of curvature κ by about κ·σ²/2
+        (0.16 m at σ = 2.5 m on a 20 m radius)."""
         pts = _densify(np.asarray(points, dtype=np.float64), _DENSIFY_M)
+        if transition_m > 0.0 and len(pts) >= 2:
+            pts = _averaged(pts, transition_m)
         if len(pts) < 2:
             raise ValueError(f"a reference path needs two distinct points, got {len(pts)}")
         chord = pts[-1] - pts[0]
@@ -99,7 +109,8 @@ class ReferencePath:
         xy, d1, d2 = spline(s), spline.derivative(1)(s), spline.derivative(2)(s)
         heading = np.unwrap(np.arctan2(d1[1], d1[0]))
         kappa = (d1[0] * d2[1] - d1[1] * d2[0]) / np.hypot(d1[0], d1[1]) ** 3
-        kappa = gaussian_filter1d(kappa, KAPPA_SMOOTH_M / (s[1] - s[0]), mode="nearest")
+        if transition_m <= 0.0:
+            kappa = gaussian_filter1d(kappa, KAPPA_SMOOTH_M / (s[1] - s[0]), mode="nearest")
         return cls(xy.T, heading=heading, curvature=kappa)
 
     def table(self) -> np.ndarray:
@@ -200,6 +211,22 @@ class ReferencePath:
             if not self._interpolated:
                 heading = np.where(at_vertex, np.arctan2(vdir[..., 1], vdir[..., 0]), heading)
         return lateral_error, wrap_angle(np.asarray(psi) - heading)
+
+
+def _averaged(points: np.ndarray, sigma_m: float) -> np.ndarray:
+    """The polyline resampled every ``_SAMPLE_M`` of its length and averaged along it by a
+    Gaussian of standard deviation ``sigma_m``; its ends extended along their segments, so that
+    they stay where they are."""
+    station = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    n = max(2, int(np.ceil(station[-1] / _SAMPLE_M)) + 1)
+    s = np.linspace(0.0, station[-1], n)
+    xy = np.stack([np.interp(s, station, points[:, i]) for i in (0, 1)], axis=1)
+    pad = int(np.ceil(4.0 * sigma_m / (s[1] - s[0]))) + 1
+    head = xy[0] - (xy[1] - xy[0]) * np.arange(pad, 0, -1)[:, None]
+    tail = xy[-1] + (xy[-1] - xy[-2]) * np.arange(1, pad + 1)[:, None]
+    extended = np.concatenate([head, xy, tail])
+    smooth = gaussian_filter1d(extended, sigma_m / (s[1] - s[0]), axis=0, mode="nearest")
+    return smooth[pad:-pad]
 
 
 def _densify(points: np.ndarray, spacing: float) -> np.ndarray:

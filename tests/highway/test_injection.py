@@ -144,7 +144,11 @@ def test_on_the_roundabout_ring_the_path_follows_the_lanes_curve(runs):
     trajectory = env.takeover.trajectory()
     assert env.impact_lane[:2] == ("se", "ex")  # a ring segment (CircularLane)
     late = trajectory["t"] >= 1.0
-    assert np.abs(trajectory["lateral_error"][late]).max() < 0.1
+    # The path is the ring as a car drives it (TRANSITION_M): up to κ·σ²/2 = 0.19 m inside
+    # the lane's centre, where the car was struck; it closes on it and stays.
+    assert np.abs(trajectory["lateral_error"][late]).max() < 0.15
+    last = trajectory["t"] >= trajectory["t"][-1] - 1.0
+    assert np.abs(trajectory["lateral_error"][last]).max() < 0.05
     # It turns with the ring: about 8 m/s over 24 m.
     assert np.median(trajectory["wz"][late]) == pytest.approx(8.0 / 24.0, rel=0.1)
     # Its heading error settles at the body's steady sideslip, which the default 2° threshold

@@ -97,10 +97,13 @@ _PATH_BEHIND_M = 30.0  # the reference path starts this far behind the ego
 _PATH_MARGIN_M = 200.0  # and reaches this far beyond the recovery's duration at its speed
 _JOIN_M = 1.0  # lanes of a route that end and start this close are one continuous lane
 _LANE_CHANGE_M = 10.0  # the length of a lane change on the route, beyond the gap
+# highway-env's roads step their curvature (no transition curves): the reference path is the
+# lane's centreline as a car drives it, its curvature changing over a few metres (path.py).
+TRANSITION_M = 3.0
+_BRIDGE_M = 1.0  # the route's path leaves out this much of each lane at a join
 # The ego has left the road when its centre is this far outside every lane: half a lane (4 m
 # in highway-env) beyond the edge, the whole vehicle is off the road's surface.
 _OFF_ROAD_M = 2.0
-_CLOSURE_GAP_M = 20.0  # a path round a closed track ends this far short of its start
 # collision.striker.vehicle: where the striker is at the impact, relative to the ego.
 STRIKER_POSITIONS = ("left", "right", "behind")
 # [highway] keys that make the environment, not the wrapper.
@@ -586,7 +589,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         key = tuple(lane_index)
         if key not in self._lane_paths:
             lane = base.road.network.get_lane(lane_index)
-            self._lane_paths[key] = ReferencePath.smoothed(_centreline(lane, 0.0, lane.length))
+            self._lane_paths[key] = ReferencePath.smoothed(_centreline(lane, 0.0, lane.length),
+                                                           transition_m=TRANSITION_M)
         return self._lane_paths[key]
 
     def _route_path(self, base: AbstractEnv, vehicle,
@@ -605,13 +609,21 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         while length < need:
             following = tuple(network.next_lane(index, route=route,
                                                 position=lane.position(lane.length, 0.0)))
-            # The end of the road, or a closed track (a ring, a racetrack) coming round again.
-            if following in [span[0] for span in spans]:
+            # The end of the road (highway-env gives the lane itself); a closed track (a ring,
+            # a racetrack) goes round again: a path that stopped short of its start left a car
+            # 20 s round a 380 m racetrack past its end, on its straight extension.
+            if following == tuple(index):
                 break
             ahead = network.get_lane(following)
-            start = 0.0
-            if np.linalg.norm(lane.position(lane.length, 0.0) - ahead.position(0.0, 0.0)) \
-                    > _JOIN_M:
+            # highway-env's arcs overrun their end angle (the racetrack's by 1°, 0.35 m into
+            # the next lane): the next lane from where this one ends, not back over it (a
+            # polyline that doubles back is a cusp to the spline, κ of 1/m); the spline bridges
+            # _BRIDGE_M either side of the join, where the lanes' headings and offsets differ.
+            end = lane.position(lane.length, 0.0)
+            start = float(np.clip(ahead.local_coordinates(end)[0], 0.0, ahead.length))
+            spans[-1][3] = max(spans[-1][2], lane.length - _BRIDGE_M)
+            start = min(ahead.length, start + _BRIDGE_M)
+            if np.linalg.norm(end - ahead.position(0.0, 0.0)) > _JOIN_M:
                 # The route changes lane here (a roundabout's exit from its inner lane): the
                 # path changes lane over _LANE_CHANGE_M, as a driver would.
                 spans[-1][3] = max(spans[-1][2], lane.length - 0.5 * _LANE_CHANGE_M)
@@ -619,14 +631,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             index, lane = following, ahead
             spans.append([index, lane, start, lane.length])
             length += lane.length - start
-        _, first, first_start, _ = spans[0]
-        _, last, last_start, last_end = spans[-1]
-        if len(spans) > 1 and np.linalg.norm(last.position(last_end, 0.0)
-                                             - first.position(0.0, 0.0)) < _JOIN_M:
-            # Round a closed track: the path stops short of its own start.
-            spans[-1][3] = max(last_start, last_end - _CLOSURE_GAP_M)
         pieces = [_centreline(lane, start, end) for _, lane, start, end in spans]
-        return (ReferencePath.smoothed(_drop_repeats(np.concatenate(pieces))),
+        return (ReferencePath.smoothed(_drop_repeats(np.concatenate(pieces)),
+                                       transition_m=TRANSITION_M),
                 [span[0] for span in spans])
 
     # --- what an agent sees and gets ------------------------------------------------------------
