@@ -206,6 +206,7 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     i, e_y, theta, station = project(path, x, y, cs[L.PATH_I])
     cs[L.PATH_I] = i
     e_psi = wrap(psi - theta)
+    heading = e_psi
     speed = max(vx, 0.0)
     kappa = curvature_at(path, station + speed * c[L.PREVIEW_S])
     d_now = cs[L.D_U] + cs[L.RATE] * (t - cs[L.T_U])
@@ -219,6 +220,11 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
           + _row(c, speed, 5) * (d_now - _row(c, speed, 7) * kappa))
     period = c[L.UPDATE_STEPS] * h
     target = d_now + u * period
+    sliding = False
+    # With wheel brakes, a sliding car's yaw rate is aimed back to the path's heading (esc.hold).
+    wz_hold = math.nan
+    if c[L.WHEEL_BRAKES] != 0.0:
+        wz_hold = esc.hold(wz_path, heading, speed, c[YAW_BOUND])
     if c[ZF_PEAK] < math.inf and speed > 0.0:
         # The tyres' envelope (Beal & Gerdes' stable handling envelope, on the front axle):
         # while the rear slides or the yaw rate is beyond what the friction holds, the front
@@ -233,8 +239,9 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         else:
             vy_ahead = vy
         zf_kin = (vy_ahead + p[LF] * wz) / speed
-        yaw_error = wz - wz_path
+        yaw_error = wz - (wz_path if math.isnan(wz_hold) else wz_hold)
         if abs(zr) > c[ZR_PEAK] or abs(yaw_error) > c[YAW_BOUND] / speed:
+            sliding = True
             zf = min(max(c[K_YAW] * yaw_error * speed, -c[ZF_PEAK]), c[ZF_PEAK])
             target = zf_kin - zf
         target = min(max(target, zf_kin - c[ZF_PEAK]), zf_kin + c[ZF_PEAK])
@@ -254,12 +261,19 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     else:
         cs[L.F_U] = hold + 0.5 * p[M] * c[KV] * (c[L.VX_REF] - vx)
     if c[L.WHEEL_BRAKES] != 0.0:
-        # ESC (DESIGN §3.10): the yaw rate the path asks for (but a spin's part that turns
-        # the body toward its velocity), by braking single wheels where the steering alone does not
-        # hold it; no tractive force against the brakes. (Braking all four while unstable, as
-        # the multi-collision brake does, measured worse: 55-67 % recovered against 90 % on
-        # 200 side impacts, the same peak deviation.)
-        mz = esc.moment(wz, esc.target(wz, wz_path, c[ESC_BETA] * math.atan2(vy, abs(vx))), p)
+        # ESC (DESIGN §3.10): while the car slides, the yaw rate that turns it back to the
+        # path's heading (esc.hold), the tractive force kept; otherwise the yaw rate the path
+        # asks for (but a spin's part that turns the body toward its velocity), no tractive
+        # force against the brakes; by braking single wheels where the steering alone does
+        # not hold it. (Braking all four while unstable, as the multi-collision brake does,
+        # measured worse: 55-67 % recovered against 90 % on 200 side impacts, the same peak
+        # deviation.)
+        holding = sliding and not math.isnan(wz_hold)
+        if holding:
+            wz_target = wz_hold
+        else:
+            wz_target = esc.target(wz, wz_path, c[ESC_BETA] * math.atan2(vy, abs(vx)))
+        mz = esc.moment(wz, wz_target, p)
         esc.brakes(cs, 0.0, mz, p)
-        if mz != 0.0:
+        if mz != 0.0 and not holding:
             cs[L.F_U] = min(cs[L.F_U], hold)
