@@ -58,8 +58,13 @@ FORCE_SCALE_N = 1000.0  # the NLP's forces in kN
 CIRCLE_MARGIN = 0.98
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _OFF = 1e4  # how far a threshold switched off moves its bounds (m, rad, rad/s)
+# IPOPT's acceptable level: 5 iterates in a row within 1e-3 of optimal and of feasible (the
+# dynamics' defects, m and m/s, a millimetre's order on the peak). At 1e-4 and 10 in a row,
+# measured on 40 side impacts, 4 ran out of iterations crawling (the peak 0.0558 m at
+# iteration 300 where it was 0.0567 at 220, the defects bouncing between 1e-6 and 4e-2); at
+# this level 3 of those 4 converge, in 8-10 s.
 _IPOPT = {"print_level": 0, "sb": "yes", "max_iter": 300, "tol": 1e-6,
-          "acceptable_tol": 1e-4, "acceptable_iter": 10}
+          "acceptable_tol": 1e-3, "acceptable_iter": 5, "acceptable_constr_viol_tol": 1e-3}
 BRAKE_COLUMNS = ("brake_fl", "brake_fr", "brake_rl", "brake_rr")
 # State rows of the NLP.
 VX, VY, WZ, EY, EPSI, DELTA = range(6)
@@ -457,12 +462,17 @@ def solve(scenario: Scenario) -> OracleResult:
         # iterate) refined onto the grid (measured: two of three impacts no guess converged
         # from on 200 nodes converge so).
         coarse = grid(scenario.duration, COARSE_NODES, COARSE_FIRST_STEP_S)
-        start, _, tried = oracle.least_peak(
+        start, start_peak, tried = oracle.least_peak(
             [(f"{FALLBACK_GUESSES[0]}, coarse", oracle.guess(runs[FALLBACK_GUESSES[0]],
                                                              coarse))])
         solution, peak_m, refined = oracle.least_peak([("coarse, refined",
                                                         start.refined(nodes))])
         attempts += tried + refined
+        if not refined[-1]["converged"] and tried[-1]["converged"]:
+            # The coarse grid's optimum itself, where its refinement does not converge
+            # (measured: one of 40 side impacts); ``grid`` in optimal.json says which.
+            solution, peak_m = start, start_peak
+            attempts.append({"guess": "coarse", **tried[-1]})
     stats = attempts[-1]
     converged = stats["converged"]
     peak_solve_s = time.perf_counter() - started
@@ -508,7 +518,8 @@ def solve(scenario: Scenario) -> OracleResult:
                        "status": warm_metrics["status"]},
         "limits": asdict(oracle.limits),
         "wheel_brakes": oracle.brakes,
-        "grid": {"nodes": NODES, "first_step_s": FIRST_STEP_S, "smooth_mps": SMOOTH_MPS},
+        "grid": {"nodes": len(solution.t) - 1, "first_step_s": float(solution.t[1]),
+                 "smooth_mps": SMOOTH_MPS},
         "metrics": metrics,
     }
     return OracleResult(scenario, _finite(record), trajectory, warm, warm_metrics)
