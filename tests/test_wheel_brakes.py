@@ -123,3 +123,35 @@ def test_the_presets_bring_their_track():
     assert PRESETS["paper"].track_m == 1.5
     bmw = PRESETS["commonroad_bmw_320i"].track_m
     assert 1.3 < bmw < 1.5 and not math.isclose(bmw, 1.5)
+
+
+def test_esc_aims_a_sliding_body_back_at_the_paths_heading():
+    """esc.hold: the path's yaw rate less 3/s per radian of heading error, within 3·μg/v;
+    none (nan) for a car turned more than 90° from its path."""
+    from postcrash.control import esc
+
+    mu_g = 9.8
+    assert esc.hold(0.1, 0.2, 25.0, mu_g) == pytest.approx(0.1 - esc.HOLD_GAIN * 0.2)
+    assert esc.hold(0.0, -0.2, 25.0, mu_g) == pytest.approx(esc.HOLD_GAIN * 0.2)
+    bound = esc.HOLD_BOUND * mu_g / 30.0
+    assert esc.hold(0.0, 1.2, 30.0, mu_g) == pytest.approx(-bound)
+    assert math.isnan(esc.hold(0.0, 0.6 * math.pi, 25.0, mu_g))
+
+
+def test_a_side_impact_the_heading_hold_keeps_within_a_lane():
+    """One of side_impacts.toml's 2000 (index 329, at the CG, a 1834 kg striker at 7 m/s and
+    69°, the ego at 31 m/s): the spin's heading, left to turn toward the car's course, slid it
+    10.8 m off its path before the heading hold; turned back to the path's heading, 1.0 m."""
+    scenario = validate({
+        "name": "side-impact-329", "backend": "model", "duration": 20.0, "substep": 0.001,
+        "log_interval": 0.01, "vehicle": {"preset": "paper", "length": 4.5, "width": 1.8},
+        "model": {"name": "generalized", "tyres": "fiala"},
+        "collision": {"vx0": 31.188, "striker": {
+            "mass": 1834.039, "speed": 7.121, "heading_deg": -69.395, "face": "left",
+            "offset_m": -0.102, "restitution": 0.1, "contact_friction": 0.5}},
+        "control": {"kind": "feedback", "preset": "paper-case2-generalized"}}, "t")
+    takeover = model_takeover(scenario)
+    takeover.advance(scenario.duration)
+    m = takeover.metrics()
+    assert m["peak_yaw_rate_rad_s"] > 1.0  # it is a spin
+    assert m["recovered"] and m["peak_lateral_deviation_m"] < 1.75, m
