@@ -81,3 +81,43 @@ def test_a_spun_car_comes_to_rest_on_its_rolling_resistance():
     assert speed[-1] < 0.01 and abs(wz[-1]) < 0.01
     energy = 0.5 * p.m * (vx**2 + vy**2) + 0.5 * p.iz * wz**2
     assert np.all(np.diff(energy) <= 1e-9 * energy[0])
+
+
+def test_over_the_side_impacts_no_run_without_tractive_force_gains_energy():
+    """The property over the batch: the first 100 impacts of side_impacts.toml, each a 20 s
+    run through its spin, steered straight with no tractive force (an "external" law given
+    nothing: ``none`` holds the force that makes up for the drag at the impact's speed): the
+    kinetic energy ½m(vx² + vy²) + ½Iz·wz² never rises from one log row to the next, and no
+    run goes kinematic while its CG moves faster than min_speed."""
+    from postcrash.batch.experiment import load_experiment
+    from postcrash.control import ControlSpec
+    from postcrash.path import ReferencePath
+    from postcrash.runner import model_start
+    from postcrash.takeover import Takeover
+
+    from .conftest import REPO
+
+    path = REPO / "scenarios" / "experiments" / "side_impacts.toml"
+    experiment = load_experiment(path)
+    runs = [r for r in experiment.plan() if r.point.get("control.kind") == "none"][:100]
+    spins = 0
+    for run in runs:
+        _, run_id, data, _ = experiment.item(run)
+        sc = validate(data, str(path), base=experiment.base_path.parent)
+        t = Takeover(vehicle=sc.vehicle.params(), model=sc.model.name,
+                     control=ControlSpec(kind="external"), start=model_start(sc),
+                     substep=sc.substep, log_interval=sc.log_interval, duration=sc.duration,
+                     reference=ReferencePath.straight(), thresholds=sc.metrics.thresholds(),
+                     min_speed=sc.model.min_speed, tyres=sc.model.tyres)
+        t.set_input(0.0, -t.initial_force_n)
+        t.advance(sc.duration)
+        tr, p = t.trajectory(), sc.vehicle.params()
+        vx, vy, wz = (np.asarray(tr[k]) for k in ("vx", "vy", "wz"))
+        energy = 0.5 * p.m * (vx**2 + vy**2) + 0.5 * p.iz * wz**2
+        assert np.all(np.diff(energy) <= 1e-9 * energy[0]), run_id
+        kinematic = t.kinematic_from_s
+        if kinematic is not None:
+            at = int(round(kinematic / sc.log_interval))
+            assert math.hypot(vx[at - 1], vy[at - 1]) <= sc.model.min_speed + 0.1, run_id
+        spins += abs(wz[0]) > 1.0
+    assert spins > 30  # most of them spin
