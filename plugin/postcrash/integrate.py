@@ -92,9 +92,11 @@ def _stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
         else:
             dvx, vy, wz = low_speed(model, vx, d, f, p)
         dvy, dwz = 0.0, 0.0
-    elif brakes:
+    elif brakes and (b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0 or b[3] != 0.0):
         dvx, dvy, dwz = braked(model, vx, vy, wz, d, f, b, p)
     else:
+        # No wheel braked (ESC idle, most of a run): the model without the brakes' terms, the
+        # same equations (``braked`` at zero brakes is ``dynamic``), at its cost.
         dvx, dvy, dwz = dynamic(model, vx, vy, wz, d, f, p)
     dx, dy, dpsi = planar(vx, vy, wz, sin_psi, cos_psi)
     return dvx, dvy, dwz, dx, dy, dpsi
