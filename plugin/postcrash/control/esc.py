@@ -28,8 +28,8 @@ DEADBAND_RAD_S = 0.05  # rad/s: a yaw-rate error the steering corrects alone
 # the path's direction at HOLD_GAIN per radian of heading error, up to HOLD_BOUND times the
 # yaw rate the friction holds (μ·g/v), while the heading error is within HOLD_MAX_RAD. A body
 # turned past its course pushes the car further off: its tyres' forces point away from the
-# path. Measured on 200 side impacts of side_impacts.toml (feedback, wheel brakes): within a
-# lane 39.0 % → 47.5 %, median peak deviation 4.40 → 3.34 m, recovered 97.5 → 100 %.
+# path. Measured on 200 side impacts of side_impacts.toml (feedback, wheel brakes): within
+# 3.2 m 39.0 % → 48.0 %, median peak deviation 4.40 → 3.30 m, recovered 97.5 → 98.0 %.
 HOLD_GAIN = 3.0  # 1/s
 HOLD_BOUND = 3.0
 HOLD_MAX_RAD = 0.5 * math.pi

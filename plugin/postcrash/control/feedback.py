@@ -239,9 +239,13 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         else:
             vy_ahead = vy
         zf_kin = (vy_ahead + p[LF] * wz) / speed
-        yaw_error = wz - (wz_path if math.isnan(wz_hold) else wz_hold)
+        yaw_error = wz - wz_path
         if abs(zr) > c[ZR_PEAK] or abs(yaw_error) > c[YAW_BOUND] / speed:
+            # Sliding by the path's yaw rate, not the hold's (a car returning to a path far
+            # off, its heading turned toward it, is not sliding).
             sliding = True
+            if not math.isnan(wz_hold):
+                yaw_error = wz - wz_hold
             zf = min(max(c[K_YAW] * yaw_error * speed, -c[ZF_PEAK]), c[ZF_PEAK])
             target = zf_kin - zf
         target = min(max(target, zf_kin - c[ZF_PEAK]), zf_kin + c[ZF_PEAK])
