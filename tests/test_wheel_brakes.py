@@ -90,13 +90,12 @@ def side_impact(kind, wheel_brakes, **collision):
                      "control": {"kind": kind, "wheel_brakes": wheel_brakes}}, "t")
 
 
-@pytest.mark.parametrize("kind", ["brake", "feedback"])
-def test_esc_stops_the_spin_sooner(kind):
-    """A side impact behind the CG spins the car: braking single wheels takes the yaw rate down
-    faster than the steering and the tyres alone."""
+def test_esc_stops_the_spin_sooner():
+    """A side impact behind the CG spins the car: the multi-collision brake's ESC takes the yaw
+    rate down faster than the tyres alone."""
     tr = {}
     for wb in (False, True):
-        takeover = model_takeover(side_impact(kind, wb))
+        takeover = model_takeover(side_impact("brake", wb))
         takeover.advance(1.0)
         tr[wb] = takeover.trajectory()
     t = np.asarray(tr[True]["t"])
@@ -104,6 +103,22 @@ def test_esc_stops_the_spin_sooner(kind):
     wz = {wb: abs(np.asarray(tr[wb]["wz"])[at]) for wb in tr}
     assert abs(np.asarray(tr[True]["wz"])[0]) > 1.0  # it is a spin
     assert wz[True] < wz[False]
+
+
+def test_feedback_brakes_a_spinning_cars_slide_near_its_friction_bound():
+    """The same spin (4 rad/s, beyond what the brakes stop within 17° of the path's heading)
+    under feedback: with wheel brakes it keeps its rotation and every wheel's force turned
+    against the slide, which stops within 1.3 times vy0²/2μg (1.01 m against 0.84 m); without
+    them, 5.7 m."""
+    peak = {}
+    for wb in (False, True):
+        takeover = model_takeover(side_impact("feedback", wb))
+        takeover.advance(6.0)
+        m = takeover.metrics()
+        peak[wb], bound = m["peak_lateral_deviation_m"], m["lateral_slide_bound_m"]
+        assert m["peak_yaw_rate_rad_s"] > 4.0
+    assert bound <= peak[True] < 1.3 * bound
+    assert peak[False] > 4.0 * peak[True]
 
 
 def test_the_default_is_on_for_the_kinds_that_brake_wheels_and_bad_input_says_so():
@@ -126,16 +141,53 @@ def test_the_presets_bring_their_track():
 
 
 def test_esc_aims_a_sliding_body_back_at_the_paths_heading():
-    """esc.hold: the path's yaw rate less 3/s per radian of heading error, within 3·μg/v;
-    none (nan) for a car turned more than 90° from its path."""
+    """esc.hold: the path's yaw rate less 3/s per radian of heading error, within 3·μg/v and
+    no faster than the yaw deceleration stops at the path's heading; a spin coming round
+    toward it from beyond 90° slowed so that it stops there; none (nan) for a car turned more
+    than 90° from its path and turning away."""
     from postcrash.control import esc
 
-    mu_g = 9.8
-    assert esc.hold(0.1, 0.2, 25.0, mu_g) == pytest.approx(0.1 - esc.HOLD_GAIN * 0.2)
-    assert esc.hold(0.0, -0.2, 25.0, mu_g) == pytest.approx(esc.HOLD_GAIN * 0.2)
+    mu_g, fast = 9.8, 1e6  # a yaw deceleration that never binds
+    assert esc.hold(0.1, 0.1, 0.2, 25.0, mu_g, fast) == pytest.approx(0.1 - esc.HOLD_GAIN * 0.2)
+    assert esc.hold(0.0, 0.0, -0.2, 25.0, mu_g, fast) == pytest.approx(esc.HOLD_GAIN * 0.2)
     bound = esc.HOLD_BOUND * mu_g / 30.0
-    assert esc.hold(0.0, 1.2, 30.0, mu_g) == pytest.approx(-bound)
-    assert math.isnan(esc.hold(0.0, 0.6 * math.pi, 25.0, mu_g))
+    assert esc.hold(0.0, 0.0, 1.2, 30.0, mu_g, fast) == pytest.approx(-bound)
+    # at 1 rad/s², from 0.5 rad: sqrt(2·1·0.5) = 1 rad/s, below 3/s·0.5 and the bound at 5 m/s
+    assert esc.hold(0.0, 0.0, 0.5, 5.0, mu_g, 1.0) == pytest.approx(-1.0)
+    # coming round at 5 rad/s from 2 rad: slowed to sqrt(2·2·2); turning away: none
+    assert esc.hold(0.0, -5.0, 2.0, 20.0, mu_g, 2.0) == pytest.approx(-math.sqrt(8.0))
+    assert esc.hold(0.0, -1.0, 2.0, 20.0, mu_g, 2.0) == pytest.approx(-1.0)
+    assert math.isnan(esc.hold(0.0, 1.0, 2.0, 25.0, mu_g, fast))
+    assert math.isnan(esc.hold(0.0, 0.0, 0.6 * math.pi, 25.0, mu_g, fast))
+
+
+def test_braking_turns_a_sliding_cars_whole_friction_against_its_slide():
+    """esc.against on the model's own wheel forces: a car at 30° to its path, moving along it
+    at 20 m/s and sliding off it to the right at 5 m/s, has its four wheels' forces turned
+    along the path's normal, back toward it: the whole μ·m·g (the generalized body's rolling
+    resistance aside), where its tyres' lateral forces alone give cos 30° of it, at 30° off."""
+    from postcrash.control import esc
+    from postcrash.control import layout as L
+
+    p = PRESETS["paper"].as_tuple()
+    heading = math.radians(30.0)
+    n_x, n_y = math.sin(heading), math.cos(heading)  # the path's left normal, body frame
+    vx = 20.0 * math.cos(heading) - 5.0 * math.sin(heading)
+    vy = -20.0 * math.sin(heading) - 5.0 * math.cos(heading)
+    cs = np.zeros(L.N_CSTATE)
+    f = esc.against(cs, n_x, n_y, 0.0, vx, vy, 0.0, 0.0, p)
+    brakes = np.array(cs[L.B_FL:L.B_RR + 1])
+    weight = p[M] * p[G]
+    for b, force in ((brakes, f), (np.zeros(4), 0.0)):
+        fxf, fyf, fxr, fyr, mz, _, _ = models.braked_axle_forces(
+            models.FIALA, False, vx, vy, 0.0, 0.0, 0.0, 1.0, force, b, p)
+        fx, fy = fxf + fxr, fyf + fyr
+        along = (fx * n_x + fy * n_y) / (p[FRICTION] * weight)
+        off = (fy * n_x - fx * n_y) / (p[FRICTION] * weight)
+        if force == f:
+            assert along > 0.98 and abs(off) < 0.03 and abs(mz) < 1.0, (along, off, mz)
+        else:
+            assert along == pytest.approx(math.cos(heading), abs=0.02)
 
 
 def test_a_side_impact_the_heading_hold_keeps_within_a_lane():

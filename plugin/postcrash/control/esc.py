@@ -33,6 +33,13 @@ DEADBAND_RAD_S = 0.05  # rad/s: a yaw-rate error the steering corrects alone
 HOLD_GAIN = 3.0  # 1/s
 HOLD_BOUND = 3.0
 HOLD_MAX_RAD = 0.5 * math.pi
+# A spin coming round toward the path's heading is slowed so that it stops there, at the yaw
+# deceleration braking one side's wheels gives at SPIN_SHARE of their friction (``hold``).
+SPIN_SHARE = 0.7
+# While the car slides off its path (``against``), the share of a wheel's aim given to a yaw
+# moment ESC asks for, per unit of the moment one side's brakes make (0.5: measured on the 2000
+# side impacts of side_impacts.toml, 0 to 2 within 79-80 % within a lane; 0.5 the best).
+AGAINST_YAW = 0.5
 
 
 @njit(cache=True, forceinline=True)
@@ -91,11 +98,93 @@ def target(wz, wz_path, align):
 
 
 @njit(cache=True, forceinline=True)
-def hold(wz_path, heading, speed, mu_g):
+def hold(wz_path, wz, heading, speed, mu_g, alpha):
     """The yaw rate that turns a sliding body back to the path's direction: the path's, less
-    HOLD_GAIN times the heading error, within HOLD_BOUND·μ·g/v; or nan where the heading
-    error is beyond HOLD_MAX_RAD (a car spun round: ``target`` then)."""
+    HOLD_GAIN times the heading error, within HOLD_BOUND·μ·g/v, and no faster than a yaw
+    deceleration ``alpha`` stops at the path's heading; a spin coming round toward it is
+    slowed so that it stops there; nan where the heading error is beyond HOLD_MAX_RAD and the
+    spin turns away from it (``target`` then)."""
+    rel = wz - wz_path
+    approach = abs(rel) if rel * heading < 0.0 else 0.0
+    profile = min(HOLD_GAIN * abs(heading), math.sqrt(2.0 * alpha * abs(heading)))
     if abs(heading) >= HOLD_MAX_RAD:
-        return math.nan
+        if approach == 0.0:
+            return math.nan
+        return wz_path - math.copysign(min(profile, approach), heading)
     bound = HOLD_BOUND * mu_g / max(speed, 1.0)
-    return wz_path + min(max(-HOLD_GAIN * heading, -bound), bound)
+    return wz_path - math.copysign(min(profile, max(bound, approach)), heading)
+
+
+@njit(cache=True, forceinline=True)
+def yaw_capacity(p):
+    """The yaw deceleration (rad/s²) braking one side's wheels at SPIN_SHARE of their friction
+    gives."""
+    return SPIN_SHARE * 0.5 * p[FRICTION] * p[M] * p[G] * 0.5 * p[TRACK] / p[IZ]
+
+
+@njit(cache=True, forceinline=True)
+def _aim(a, b, side, limit, u):
+    """A wheel's longitudinal force (N, + forward along it) that turns its force most toward
+    the direction (a, b) in its own frame: its lateral force, of sign ``side`` (its slip's),
+    takes what its friction circle ``limit`` leaves (DESIGN §3.10), so that its force can point
+    anywhere on the half circle on that side. The whole circle along (a, b) where that lies on
+    it; else the longitudinal end nearest. A wheel rolling backwards (u < 0) has only forward
+    forces: its brake opposes its motion."""
+    norm = math.hypot(a, b)
+    if norm == 0.0:
+        return 0.0
+    if b * side >= 0.0:
+        x = limit * a / norm
+    else:
+        x = math.copysign(limit, a)
+    return max(x, 0.0) if u < 0.0 else x
+
+
+@njit(cache=True, forceinline=True)
+def against(cs, n_x, n_y, yaw, vx, vy, wz, d, p):
+    """Set the four brakes in ``cs`` and return the tractive force (each axle's) that turn
+    every wheel's force toward the body-frame unit direction (n_x, n_y), against a slide off
+    the path: each wheel's whole friction circle along it where its slip's lateral force
+    allows (``_aim``). ``yaw`` (−1 to 1, + counter-clockwise) tilts each side's aim by
+    AGAINST_YAW·yaw backwards on the left, forwards on the right: a yaw moment besides.
+
+    A saturated tyre's force is the friction circle's, whichever way the brake turns it: what
+    a brake on a sliding wheel chooses is its force's direction. With every wheel's force
+    along the path's normal the car slides toward its path at μ·g, the least lateral
+    deviation the friction allows (vy0²/2μg), where ESC's yaw control would spend it turning
+    the body, and a car spun beyond catching keeps its rotation (the forces along one
+    direction, in proportion to the axles' loads, have no moment about the CG).
+
+    The wheels' longitudinal forces are made as the kernel takes them: half the axle's
+    tractive force less each wheel's brake; the tractive force is the largest a forward-rolling
+    wheel asks, each brake within its wheel's share of the friction and of ``max_brake_n``.
+    """
+    lf, lr = p[LF], p[LR]
+    weight = p[M] * p[G]
+    lim_f = 0.5 * p[FRICTION] * weight * lr / (lf + lr)
+    lim_r = 0.5 * p[FRICTION] * weight * lf / (lf + lr)
+    sd, cd = math.sin(d), math.cos(d)
+    half = 0.5 * p[TRACK]
+    vf = vy + lf * wz
+    uf, vf_w = vx * cd + vf * sd, vf * cd - vx * sd  # the front patch in its wheel's frame
+    vr = vy - lr * wz
+    af, bf = n_x * cd + n_y * sd, -n_x * sd + n_y * cd  # the direction in the front wheels'
+    side_f = -1.0 if vf_w > 0.0 else 1.0
+    side_r = -1.0 if vr > 0.0 else 1.0
+    u = (uf - wz * half * cd, uf + wz * half * cd, vx - wz * half, vx + wz * half)
+    k = AGAINST_YAW * min(max(yaw, -1.0), 1.0)
+    x = (_aim(af - k, bf, side_f, lim_f, u[0]), _aim(af + k, bf, side_f, lim_f, u[1]),
+         _aim(n_x - k, n_y, side_r, lim_r, u[2]), _aim(n_x + k, n_y, side_r, lim_r, u[3]))
+    half_f = 0.0
+    for w in range(4):
+        if u[w] >= 0.0:
+            half_f = max(half_f, x[w])
+    axle_max = 0.5 * p[MAX_BRAKE]
+    limit_f, limit_r = min(lim_f, axle_max), min(lim_r, axle_max)
+    b = [0.0, 0.0, 0.0, 0.0]
+    for w in range(4):
+        # forward rolling: 0.5·F − B = x; backwards, a brake beyond 0.5·F pushes forward.
+        want = half_f - x[w] if u[w] >= 0.0 else half_f + x[w]
+        b[w] = min(max(want, 0.0), limit_f if w < 2 else limit_r)
+    cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = b[0], b[1], b[2], b[3]
+    return 2.0 * half_f

@@ -35,6 +35,7 @@ from postcrash.vehicle import (
     K_D,
     LF,
     LR,
+    TRACK,
     TYRE_C,
     TYRE_D,
     TYRE_K,
@@ -150,6 +151,19 @@ E_Y_SAT_M = 3.0
 E_PSI_SAT_RAD = 0.2
 YAW_GAIN = 0.25  # s: the front slip asked per unit yaw-rate error, times C·lf / Iz
 PREDICT_S = 0.5  # s: how far ahead the front slip is aimed while the rear slides
+# With wheel brakes on saturating tyres, a car sliding off its path (the velocity across it
+# beyond SLIDE_MPS, away from it or within SLIDE_EY_M of it, a sideslip beyond SLIDE_BETA_RAD,
+# the CG faster than SLIDE_MIN_SPEED_MPS) has every wheel's force turned against the slide
+# (esc.against), ESC's yaw moment besides where the yaw would stop within CATCH_RAD of the
+# path's heading at CATCH_ALPHA. Measured on the 2000 side impacts of side_impacts.toml:
+# within a lane 48.7 -> 79.3 %, median peak deviation 3.31 -> 1.39 m (the variants in the
+# closing note of issue 17: 77-81 %).
+SLIDE_MPS = 0.2
+SLIDE_EY_M = 0.1
+SLIDE_BETA_RAD = 0.05
+SLIDE_MIN_SPEED_MPS = 3.0
+CATCH_RAD = 0.3
+CATCH_ALPHA = 4.0  # rad/s²
 
 
 def envelope(model: int, p: tuple) -> tuple[float, float]:
@@ -205,6 +219,7 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     """New steering rate and force from the state; the steering ramps from where it is."""
     i, e_y, theta, station = project(path, x, y, cs[L.PATH_I])
     cs[L.PATH_I] = i
+    e_y_raw = e_y
     e_psi = wrap(psi - theta)
     heading = e_psi
     speed = max(vx, 0.0)
@@ -224,7 +239,7 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     # With wheel brakes, a sliding car's yaw rate is aimed back to the path's heading (esc.hold).
     wz_hold = math.nan
     if c[L.WHEEL_BRAKES] != 0.0:
-        wz_hold = esc.hold(wz_path, heading, speed, c[YAW_BOUND])
+        wz_hold = esc.hold(wz_path, wz, heading, speed, c[YAW_BOUND], esc.yaw_capacity(p))
     if c[ZF_PEAK] < math.inf and speed > 0.0:
         # The tyres' envelope (Beal & Gerdes' stable handling envelope, on the front axle):
         # while the rear slides or the yaw rate is beyond what the friction holds, the front
@@ -281,3 +296,16 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         esc.brakes(cs, 0.0, mz, p)
         if mz != 0.0 and not holding:
             cs[L.F_U] = min(cs[L.F_U], hold)
+        if c[ZF_PEAK] < math.inf:
+            sin_h, cos_h = math.sin(heading), math.cos(heading)
+            across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
+            if (abs(across) > SLIDE_MPS and (across * e_y_raw >= 0.0
+                                              or abs(e_y_raw) < SLIDE_EY_M)
+                    and abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD
+                    and math.hypot(vx, vy) > SLIDE_MIN_SPEED_MPS):
+                rel = wz - wz_path
+                catch = abs(heading + rel * abs(rel) / (2.0 * CATCH_ALPHA)) < CATCH_RAD
+                side = -1.0 if across > 0.0 else 1.0
+                one_side = 0.5 * mu_g * p[M] * 0.5 * p[TRACK]  # N·m
+                cs[L.F_U] = esc.against(cs, side * sin_h, side * cos_h,
+                                        mz / one_side if catch else 0.0, vx, vy, wz, d_now, p)
