@@ -37,9 +37,11 @@ HOLD_MAX_RAD = 0.5 * math.pi
 # deceleration braking one side's wheels gives at SPIN_SHARE of their friction (``hold``).
 SPIN_SHARE = 0.7
 # While the car slides off its path (``against``), the share of a wheel's aim given to a yaw
-# moment ESC asks for, per unit of the moment one side's brakes make (0.5: measured on the 2000
-# side impacts of side_impacts.toml, 0 to 2 within 79-80 % within a lane; 0.5 the best).
-AGAINST_YAW = 0.5
+# moment ESC asks for, per unit of the moment one side's brakes make. Measured (feedback):
+# side_impacts.toml (2000, Fiala) within a lane 79.3 % at 0.5, 78.9 % at 1, 78.1 % at 3;
+# pacejka_controllers.toml (300, the BMW on the Magic Formula, whose force falls past its
+# peak) recovered 95.3 % at 0.5, 100 % from 1 on.
+AGAINST_YAW = 1.0
 
 
 @njit(cache=True, forceinline=True)

@@ -156,8 +156,8 @@ PREDICT_S = 0.5  # s: how far ahead the front slip is aimed while the rear slide
 # the CG faster than SLIDE_MIN_SPEED_MPS) has every wheel's force turned against the slide
 # (esc.against), ESC's yaw moment besides where the yaw would stop within CATCH_RAD of the
 # path's heading at CATCH_ALPHA. Measured on the 2000 side impacts of side_impacts.toml:
-# within a lane 48.7 -> 79.3 %, median peak deviation 3.31 -> 1.39 m (the variants in the
-# closing note of issue 17: 77-81 %).
+# within a lane 48.7 -> 78.9 %, median peak deviation 3.31 -> 1.42 m, recovered 99.1 -> 98.6 %
+# (variants of these thresholds: 77-81 % within a lane, 97.4-99.1 % recovered).
 SLIDE_MPS = 0.2
 SLIDE_EY_M = 0.1
 SLIDE_BETA_RAD = 0.05
