@@ -60,14 +60,18 @@ def test_a_wreck_is_held_as_a_static_obstacle_the_traffic_queues_behind():
     """A car struck, not drivable at the end of its recovery, is held where it came to rest
     (DESIGN §3.9): highway-env's traffic behind it in its lane stops or changes lanes round it;
     nobody drives through it. The episode is stepped on past its end, as a user's loop may."""
+    # Seed 8, 30 policy steps: a car is left on the road with traffic behind it in its lane,
+    # some of which queues and some changes lanes (seed 5 did both in 20 steps until the
+    # feedback's wheel brakes turned the sliding tyres against the slide; its traffic now
+    # only queues).
     scenario = load_scenario(SCENARIOS / "highway_multi_event.toml",
-                             ["duration=3.0", "highway.seed=5"])
+                             ["duration=3.0", "highway.seed=8"])
     env = make_env(scenario)
-    np.random.seed(5)
-    env.reset(seed=5)
+    np.random.seed(8)
+    env.reset(seed=8)
     road = env.unwrapped.road
     held, behind, deepest = None, {}, 0.0
-    for _ in range(20):
+    for _ in range(30):
         env.step(idle_action(env))
         wrecks = [s.vehicle for s in env.struck.values() if s.outcome == "stopped_on_road"]
         if not wrecks:
