@@ -53,6 +53,21 @@ def _axle(base, diff, limit):
 
 
 @njit(cache=True, forceinline=True)
+def circles(p):
+    """A front and a rear wheel's friction circle (N): μ times half its axle's static load."""
+    lf, lr = p[LF], p[LR]
+    weight = p[M] * p[G]
+    return (0.5 * p[FRICTION] * weight * lr / (lf + lr),
+            0.5 * p[FRICTION] * weight * lf / (lf + lr))
+
+
+@njit(cache=True, forceinline=True)
+def one_side(p):
+    """The yaw moment (N·m) of one side's wheels braked with their whole friction circles."""
+    return 0.5 * p[FRICTION] * p[G] * p[M] * 0.5 * p[TRACK]
+
+
+@njit(cache=True, forceinline=True)
 def brakes(cs, decel, mz, p):
     """Set the four wheel brakes in ``cs``: a deceleration ``decel`` (m/s², ≥ 0) shared by the
     wheels as their static loads, and the yaw moment ``mz`` (N·m, + counter-clockwise: the
@@ -65,8 +80,8 @@ def brakes(cs, decel, mz, p):
     lane, the spin-catch built around today's moment."""
     lf, lr = p[LF], p[LR]
     weight = p[M] * p[G]
-    limit_f = WHEEL_SHARE * 0.5 * p[FRICTION] * weight * lr / (lf + lr)
-    limit_r = WHEEL_SHARE * 0.5 * p[FRICTION] * weight * lf / (lf + lr)
+    circle_f, circle_r = circles(p)
+    limit_f, limit_r = WHEEL_SHARE * circle_f, WHEEL_SHARE * circle_r
     axle_max = 0.5 * p[MAX_BRAKE]  # a wheel's share of its axle's limit (inf: none)
     limit_f, limit_r = min(limit_f, axle_max), min(limit_r, axle_max)
     share = decel / p[G]  # of each wheel's load
@@ -127,7 +142,7 @@ def hold(wz_path, wz, heading, speed, mu_g, alpha):
 def yaw_capacity(p):
     """The yaw deceleration (rad/s²) braking one side's wheels at SPIN_SHARE of their friction
     gives."""
-    return SPIN_SHARE * 0.5 * p[FRICTION] * p[M] * p[G] * 0.5 * p[TRACK] / p[IZ]
+    return SPIN_SHARE * one_side(p) / p[IZ]
 
 
 @njit(cache=True, forceinline=True)
@@ -168,9 +183,7 @@ def against(cs, n_x, n_y, yaw, vx, vy, wz, d, p):
     wheel asks, each brake within its wheel's share of the friction and of ``max_brake_n``.
     """
     lf, lr = p[LF], p[LR]
-    weight = p[M] * p[G]
-    lim_f = 0.5 * p[FRICTION] * weight * lr / (lf + lr)
-    lim_r = 0.5 * p[FRICTION] * weight * lf / (lf + lr)
+    lim_f, lim_r = circles(p)
     sd, cd = math.sin(d), math.cos(d)
     half = 0.5 * p[TRACK]
     vf = vy + lf * wz

@@ -35,7 +35,6 @@ from postcrash.vehicle import (
     K_D,
     LF,
     LR,
-    TRACK,
     TYRE_C,
     TYRE_D,
     TYRE_K,
@@ -293,19 +292,23 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         else:
             wz_target = esc.target(wz, wz_path, c[ESC_BETA] * math.atan2(vy, abs(vx)))
         mz = esc.moment(wz, wz_target, p)
-        esc.brakes(cs, 0.0, mz, p)
-        if mz != 0.0 and not holding:
-            cs[L.F_U] = min(cs[L.F_U], hold)
+        # (Linear tyres know no friction circle to turn: none of this.)
+        sin_h, cos_h, across = 0.0, 0.0, 0.0
         if c[ZF_PEAK] < math.inf:
             sin_h, cos_h = math.sin(heading), math.cos(heading)
             across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
-            if (abs(across) > SLIDE_MPS and (across * e_y_raw >= 0.0
-                                              or abs(e_y_raw) < SLIDE_EY_M)
-                    and abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD
-                    and math.hypot(vx, vy) > SLIDE_MIN_SPEED_MPS):
-                rel = wz - wz_path
-                catch = abs(heading + rel * abs(rel) / (2.0 * CATCH_ALPHA)) < CATCH_RAD
-                side = -1.0 if across > 0.0 else 1.0
-                one_side = 0.5 * mu_g * p[M] * 0.5 * p[TRACK]  # N·m
-                cs[L.F_U] = esc.against(cs, side * sin_h, side * cos_h,
-                                        mz / one_side if catch else 0.0, vx, vy, wz, d_now, p)
+        if (abs(across) > SLIDE_MPS
+                and (across * e_y_raw >= 0.0 or abs(e_y_raw) < SLIDE_EY_M)
+                and abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD
+                and math.hypot(vx, vy) > SLIDE_MIN_SPEED_MPS):
+            # Sliding off the path: every wheel's force against the slide (esc.against).
+            rel = wz - wz_path
+            catch = abs(heading + rel * abs(rel) / (2.0 * CATCH_ALPHA)) < CATCH_RAD
+            side = -1.0 if across > 0.0 else 1.0
+            cs[L.F_U] = esc.against(cs, side * sin_h, side * cos_h,
+                                    mz / esc.one_side(p) if catch else 0.0, vx, vy, wz, d_now,
+                                    p)
+        else:
+            esc.brakes(cs, 0.0, mz, p)
+            if mz != 0.0 and not holding:
+                cs[L.F_U] = min(cs[L.F_U], hold)
