@@ -92,3 +92,17 @@ def test_the_roundabout_is_recovered_on_the_default_window():
     ends there ends in a transient)."""
     _, m = _recover("roundabout-v0", 20.0, seed=1)
     assert m["recovered"] and m["final_heading_error_rad"] == pytest.approx(0.0, abs=0.01), m
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_racetrack_is_recovered_on_the_default_window(seed):
+    """Round the racetrack's S-bends for the default 20 s: the car holds its path through
+    every change of curvature to the yaw-rate threshold (0.05 rad/s). With the curvature read
+    0.2 s ahead, as the paper's law reads it, the LQR regulated to the next bend's steady state
+    early, cut into it by 0.19 m and came out of it turning 0.09 rad/s off the path's rate:
+    seeds 2 and 3 did not recover."""
+    env, m = _recover("racetrack-v0", 20.0, seed=seed)
+    assert m["recovered"] and m["peak_lateral_deviation_m"] < 2.5, m
+    tr = env.takeover.trajectory()
+    late = np.asarray(tr["t"]) > 16.0
+    assert np.abs(np.asarray(tr["lateral_error"])[late]).max() < 0.15

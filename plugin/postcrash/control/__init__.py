@@ -38,6 +38,11 @@ __all__ = ["BRAKE", "EXTERNAL", "F_I", "FEEDBACK", "HEURISTIC", "KIND", "KIND_ID
            "N_CSTATE", "NONE", "PRESETS", "ControlSpec", "RecoveryLaw", "law", "pack", "pulse"]
 
 PREVIEW_S = 0.2  # curvature is read this far ahead of the car: the steering's lag
+# The feedback reads it nearer: its LQR regulates to the steady state of the curvature it reads
+# (e_ψ, vy, wz and δ together), so a longer preview cuts into the bends. Measured on highway-env
+# (vy0 1.5 m/s at 2 s, Fiala, seeds 1-3, 20 s): racetrack-v0 recovered 1/3 at 0.2 s, 3/3 at
+# 0.1 s and at 0.0 s; u-turn-v0's peak deviation 0.27 m at 0.2, 0.21 m at 0.1, 0.46 m at 0.0.
+FEEDBACK_PREVIEW_S = 0.1
 WHEEL_BRAKING_KINDS = ("feedback", "brake")  # the kinds that may brake single wheels
 # The limits are applied a hair inside their values, so that a ramp at the limit, measured as
 # the finite difference of two logged floats, never reads above it by a rounding.
@@ -97,7 +102,7 @@ def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
     c[L.MAX_STEER] = min(spec.max_steer_rad, vehicle.max_steer_rad or math.inf) * _INSIDE
     c[L.MAX_STEER_RATE] = min(spec.max_steer_rate_rad_s,
                               vehicle.max_steer_rate_rad_s or math.inf) * _INSIDE
-    c[L.PREVIEW_S] = PREVIEW_S
+    c[L.PREVIEW_S] = FEEDBACK_PREVIEW_S if kind == "feedback" else PREVIEW_S
     curved = bool(np.any(path.curvature != 0.0))
     if kind in ("feedback", "brake") or (kind == "heuristic" and spec.feedforward and curved):
         c[L.UPDATE_STEPS] = update_steps(spec.rate_hz, substep)
