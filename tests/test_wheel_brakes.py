@@ -175,7 +175,7 @@ def test_braking_turns_a_sliding_cars_whole_friction_against_its_slide():
     vx = 20.0 * math.cos(heading) - 5.0 * math.sin(heading)
     vy = -20.0 * math.sin(heading) - 5.0 * math.cos(heading)
     cs = np.zeros(L.N_CSTATE)
-    f = esc.against(cs, n_x, n_y, 0.0, vx, vy, 0.0, 0.0, p)
+    f = esc.against(cs, n_x, n_y, 0.0, vx, vy, 0.0, 0.0, p, False)
     brakes = np.array(cs[L.B_FL:L.B_RR + 1])
     weight = p[M] * p[G]
     for b, force in ((brakes, f), (np.zeros(4), 0.0)):
@@ -207,3 +207,52 @@ def test_a_side_impact_the_heading_hold_keeps_within_a_lane():
     m = takeover.metrics()
     assert m["peak_yaw_rate_rad_s"] > 1.0  # it is a spin
     assert m["recovered"] and m["peak_lateral_deviation_m"] < 1.75, m
+
+
+def _side_impact_56(wheel_brakes=True):
+    """One of side_impacts.toml's 2000 (index 56: a 1218 kg striker at 14.5 m/s and 67°,
+    1.3 m behind the CG, the ego at 23.6 m/s): it spins the car at 5 rad/s."""
+    return validate({
+        "name": "side-impact-56", "backend": "model", "duration": 20.0, "substep": 0.001,
+        "log_interval": 0.01, "vehicle": {"preset": "paper", "length": 4.5, "width": 1.8},
+        "model": {"name": "generalized", "tyres": "fiala"},
+        "collision": {"vx0": 23.633972473454214, "striker": {
+            "mass": 1218.2993496576996, "speed": 14.461490580909835,
+            "heading_deg": -66.91673024620218, "face": "left",
+            "offset_m": -1.2980731529257001, "restitution": 0.1, "contact_friction": 0.5}},
+        "control": {"kind": "feedback", "preset": "paper-case2-generalized",
+                    "wheel_brakes": wheel_brakes}}, "t")
+
+
+def test_a_spin_beyond_catching_is_slowed_to_stop_at_the_paths_heading_next_time_round():
+    """The spin of side impact 56 (5 rad/s) cannot be stopped before the body has turned
+    past the path's heading; braked as forward-rolling wheels are braked, its moment
+    (the wrong way round while the body moves backwards) did not slow it, the car came to
+    rest facing backwards and its U-turn back took it 10.3 m off its path. Slowed through
+    its turn on the wheels' own forces (esc.next_pass, esc.against), it stops at the path's
+    heading a turn later, still moving, within 1.1 m (the optimum: 0.69 m)."""
+    takeover = model_takeover(_side_impact_56())
+    takeover.advance(20.0)
+    m, tr = takeover.metrics(), takeover.trajectory()
+    psi = np.unwrap(np.asarray(tr["psi"]))
+    assert m["peak_yaw_rate_rad_s"] > 4.5  # the spin
+    assert psi.max() - psi.min() > 1.5 * math.pi  # it goes round, not back
+    assert m["recovered"] and m["peak_lateral_deviation_m"] < 1.2, m
+    assert abs(psi[-1] - 2.0 * math.pi * round(psi[-1] / (2.0 * math.pi))) < 0.05
+    # Without wheel brakes the same spin leaves the lane.
+    bare = model_takeover(_side_impact_56(False))
+    bare.advance(20.0)
+    assert bare.metrics()["peak_lateral_deviation_m"] > 3.2
+
+
+def test_next_pass_slows_only_a_spin_too_fast_to_stop_at_the_next_heading():
+    from postcrash.control import esc
+
+    p = PRESETS["paper"].as_tuple()
+    # Coming round toward the path's heading, 3 rad to go: 4.24 rad/s stops there at 3 rad/s².
+    assert esc.next_pass(5.0, -3.0, 3.0, p) < 0.0  # slowed, clockwise moment
+    assert esc.next_pass(-5.0, 3.0, 3.0, p) > 0.0
+    assert esc.next_pass(4.0, -3.0, 3.0, p) == 0.0
+    # Turning away from it, the next time round is 2π − 0.5 rad ahead: 5.9 rad/s stops there.
+    assert esc.next_pass(5.5, 0.5, 3.0, p) == 0.0
+    assert esc.next_pass(6.5, 0.5, 3.0, p) < 0.0

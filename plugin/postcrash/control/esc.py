@@ -74,10 +74,11 @@ def brakes(cs, decel, mz, p):
     left wheels braked harder), as far as the wheels' friction allows.
 
     The moment's side assumes wheels rolling forwards: a wheel rolling backwards is pushed
-    forwards by its brake, so where the body moves backwards (a spin's second quarter and
-    third) the moment made is the opposite of ``mz``. Known, measured and left (issue 17):
-    turning the side there took side_impacts.toml's feedback from 78.9 % to 75.3 % within a
-    lane, the spin-catch built around today's moment."""
+    forwards by its brake, so where the body moves backwards the moment made is the opposite
+    of ``mz``. ``feedback`` makes a spin's moments with ``against`` (which takes each wheel's
+    rolling direction and slip as they are); what comes here is ESC's correction of a car not
+    spinning (its tyres within their envelope, or its yaw rate within ``feedback.SPIN_RAD_S``
+    of the path's), and the ``brake`` kind's."""
     lf, lr = p[LF], p[LR]
     weight = p[M] * p[G]
     circle_f, circle_r = circles(p)
@@ -146,6 +147,20 @@ def yaw_capacity(p):
 
 
 @njit(cache=True, forceinline=True)
+def next_pass(rel, heading, alpha, p):
+    """The yaw (``against``'s, per unit of one side's braking moment) that slows a spin
+    beyond catching so that it stops at the path's heading when it next comes round: the
+    yaw rate relative to the path's, ``rel``, held within sqrt(2·alpha·φ), φ the turn to go
+    to that heading (|heading| if the spin turns toward it, 2π − |heading| if away); at
+    GAIN per rad/s beyond it, as ``moment``; 0 within it (the spin turns on)."""
+    ahead = abs(heading) if rel * heading < 0.0 else 2.0 * math.pi - abs(heading)
+    excess = abs(rel) - math.sqrt(2.0 * alpha * ahead)
+    if excess <= 0.0:
+        return 0.0
+    return -math.copysign(GAIN * p[IZ] * excess, rel) / one_side(p)
+
+
+@njit(cache=True, forceinline=True)
 def _aim(a, b, side, limit, u):
     """A wheel's longitudinal force (N, + forward along it) that turns its force most toward
     the direction (a, b) in its own frame: its lateral force, of sign ``side`` (its slip's),
@@ -164,12 +179,20 @@ def _aim(a, b, side, limit, u):
 
 
 @njit(cache=True, forceinline=True)
-def against(cs, n_x, n_y, yaw, vx, vy, wz, d, p):
+def against(cs, n_x, n_y, yaw, vx, vy, wz, d, p, arms):
     """Set the four brakes in ``cs`` and return the tractive force (each axle's) that turn
     every wheel's force toward the body-frame unit direction (n_x, n_y), against a slide off
     the path: each wheel's whole friction circle along it where its slip's lateral force
     allows (``_aim``). ``yaw`` (−1 to 1, + counter-clockwise) tilts each side's aim by
-    AGAINST_YAW·yaw backwards on the left, forwards on the right: a yaw moment besides.
+    AGAINST_YAW·yaw backwards on the left, forwards on the right: a yaw moment besides; with
+    ``arms``, along each wheel's own direction of moment about the CG, (−r_y, r_x)/|r|, so
+    that the lateral forces' arms (lf, lr) turn the car as well as the track's. (n_x, n_y) =
+    (0, 0): the yaw moment alone.
+
+    Measured, feedback on side_impacts.toml (2000, Fiala): a spin's moment with the arms
+    within a lane 80.1 -> 84.0 %; ESC's moment against a slide with them too, 84.4 %, but
+    pacejka_controllers.toml's feedback 100 -> 98.7 % recovered (the BMW on the Magic Formula
+    is spun by the stronger moment), so a slide's ESC moment keeps the track's alone.
 
     A saturated tyre's force is the friction circle's, whichever way the brake turns it: what
     a brake on a sliding wheel chooses is its force's direction. With every wheel's force
@@ -189,13 +212,25 @@ def against(cs, n_x, n_y, yaw, vx, vy, wz, d, p):
     vf = vy + lf * wz
     uf, vf_w = vx * cd + vf * sd, vf * cd - vx * sd  # the front patch in its wheel's frame
     vr = vy - lr * wz
-    af, bf = n_x * cd + n_y * sd, -n_x * sd + n_y * cd  # the direction in the front wheels'
     side_f = -1.0 if vf_w > 0.0 else 1.0
     side_r = -1.0 if vr > 0.0 else 1.0
     u = (uf - wz * half * cd, uf + wz * half * cd, vx - wz * half, vx + wz * half)
     k = AGAINST_YAW * min(max(yaw, -1.0), 1.0)
-    x = (_aim(af - k, bf, side_f, lim_f, u[0]), _aim(af + k, bf, side_f, lim_f, u[1]),
-         _aim(n_x - k, n_y, side_r, lim_r, u[2]), _aim(n_x + k, n_y, side_r, lim_r, u[3]))
+    # Each wheel's tilt for the moment, in the body frame: FL, FR, RL, RR.
+    if arms:
+        rf, rr = math.hypot(lf, half), math.hypot(lr, half)
+        tx = (-half / rf, half / rf, -half / rr, half / rr)
+        ty = (lf / rf, lf / rf, -lr / rr, -lr / rr)
+    else:
+        tx = (-1.0, 1.0, -1.0, 1.0)
+        ty = (0.0, 0.0, 0.0, 0.0)
+    x = [0.0, 0.0, 0.0, 0.0]
+    for w in range(4):
+        a, b = n_x + k * tx[w], n_y + k * ty[w]
+        if w < 2:  # the direction in the front wheels' frame
+            x[w] = _aim(a * cd + b * sd, -a * sd + b * cd, side_f, lim_f, u[w])
+        else:
+            x[w] = _aim(a, b, side_r, lim_r, u[w])
     half_f = 0.0
     for w in range(4):
         if u[w] >= 0.0:

@@ -151,18 +151,25 @@ E_PSI_SAT_RAD = 0.2
 YAW_GAIN = 0.25  # s: the front slip asked per unit yaw-rate error, times C·lf / Iz
 PREDICT_S = 0.5  # s: how far ahead the front slip is aimed while the rear slides
 # With wheel brakes on saturating tyres, a car sliding off its path (the velocity across it
-# beyond SLIDE_MPS, away from it or within SLIDE_EY_M of it, a sideslip beyond SLIDE_BETA_RAD,
-# the CG faster than SLIDE_MIN_SPEED_MPS) has every wheel's force turned against the slide
-# (esc.against), ESC's yaw moment besides where the yaw would stop within CATCH_RAD of the
-# path's heading at CATCH_ALPHA. Measured on the 2000 side impacts of side_impacts.toml:
-# within a lane 48.7 -> 78.9 %, median peak deviation 3.31 -> 1.42 m, recovered 99.1 -> 98.6 %
-# (variants of these thresholds: 77-81 % within a lane, 97.4-99.1 % recovered).
+# beyond SLIDE_MPS, away from it or within SLIDE_EY_M of it) or spinning on it (its tyres
+# beyond their envelope and its yaw rate more than SPIN_RAD_S off the path's), with a
+# sideslip beyond SLIDE_BETA_RAD and the CG faster than SLIDE_MIN_SPEED_MPS, has its wheels'
+# forces set by esc.against: against the slide, if it slides, and for the yaw moment asked.
+# That moment is ESC's where the yaw would stop within CATCH_RAD of the path's heading at
+# CATCH_ALPHA (or, on a car spinning on its path and turning away from the path's heading,
+# within STOP_RAD of it); else it only slows the spin to stop at the path's heading when it
+# next comes round, at NEXT_ALPHA (esc.next_pass). Measured on the 2000 side impacts of
+# side_impacts.toml: within a lane 48.7 -> 78.9 % (the slide alone) -> 84.0 % (the spin too),
+# median peak deviation 3.31 -> 1.42 -> 1.30 m, recovered 99.1 -> 98.6 -> 99.5 %.
 SLIDE_MPS = 0.2
 SLIDE_EY_M = 0.1
 SLIDE_BETA_RAD = 0.05
-SLIDE_MIN_SPEED_MPS = 3.0
+SLIDE_MIN_SPEED_MPS = 2.0
+SPIN_RAD_S = 1.0
 CATCH_RAD = 0.3
 CATCH_ALPHA = 4.0  # rad/s²
+STOP_RAD = 2.0
+NEXT_ALPHA = 3.0  # rad/s²
 
 
 def envelope(model: int, p: tuple) -> tuple[float, float]:
@@ -297,17 +304,26 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         if c[ZF_PEAK] < math.inf:
             sin_h, cos_h = math.sin(heading), math.cos(heading)
             across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
-        if (abs(across) > SLIDE_MPS
-                and (across * e_y_raw >= 0.0 or abs(e_y_raw) < SLIDE_EY_M)
+        rel = wz - wz_path
+        off = (abs(across) > SLIDE_MPS
+               and (across * e_y_raw >= 0.0 or abs(e_y_raw) < SLIDE_EY_M))
+        spin = c[ZF_PEAK] < math.inf and sliding and abs(rel) > SPIN_RAD_S
+        if ((off or spin)
                 and abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD
                 and math.hypot(vx, vy) > SLIDE_MIN_SPEED_MPS):
-            # Sliding off the path: every wheel's force against the slide (esc.against).
-            rel = wz - wz_path
-            catch = abs(heading + rel * abs(rel) / (2.0 * CATCH_ALPHA)) < CATCH_RAD
-            side = -1.0 if across > 0.0 else 1.0
-            cs[L.F_U] = esc.against(cs, side * sin_h, side * cos_h,
-                                    mz / esc.one_side(p) if catch else 0.0, vx, vy, wz, d_now,
-                                    p)
+            # Sliding off the path: every wheel's force against the slide; spinning, the yaw
+            # moment (esc.against). Where the yaw would stop at CATCH_ALPHA:
+            stop = abs(heading + rel * abs(rel) / (2.0 * CATCH_ALPHA))
+            catch = stop < CATCH_RAD or (not off and rel * heading >= 0.0 and stop < STOP_RAD)
+            if catch:
+                yaw = mz / esc.one_side(p)
+            else:
+                yaw = esc.next_pass(rel, heading, NEXT_ALPHA, p)
+            side = (-1.0 if across > 0.0 else 1.0) if off else 0.0
+            # ESC's moment against a slide as the brakes make it; a spin's on the tyres'
+            # lateral forces' arms as well.
+            cs[L.F_U] = esc.against(cs, side * sin_h, side * cos_h, yaw, vx, vy, wz, d_now,
+                                    p, not (catch and off))
         else:
             esc.brakes(cs, 0.0, mz, p)
             if mz != 0.0 and not holding:
