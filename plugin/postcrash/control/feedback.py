@@ -11,7 +11,7 @@ The steering rate is the input because it is what the actuator limits: the gains
 a saturated rate is a ramp the model follows exactly. The design is discrete (zero-order hold
 of u over the update period, as the kernel applies it); gains are tabled on speed and
 interpolated. On a curve the controller regulates to the steady state that holds the path's
-curvature (read ahead at ``PREVIEW_S``), so there is no error left in a long bend.
+curvature (read ahead at ``FEEDBACK_PREVIEW_S``), so there is no error left in a long bend.
 """
 
 from __future__ import annotations
@@ -307,7 +307,7 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         rel = wz - wz_path
         off = (abs(across) > SLIDE_MPS
                and (across * e_y_raw >= 0.0 or abs(e_y_raw) < SLIDE_EY_M))
-        spin = c[ZF_PEAK] < math.inf and sliding and abs(rel) > SPIN_RAD_S
+        spin = sliding and abs(rel) > SPIN_RAD_S  # (sliding: saturating tyres only)
         if ((off or spin)
                 and abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD
                 and math.hypot(vx, vy) > SLIDE_MIN_SPEED_MPS):
