@@ -161,6 +161,11 @@ PREDICT_S = 0.5  # s: how far ahead the front slip is aimed while the rear slide
 # next comes round, at NEXT_ALPHA (esc.next_pass). Measured on the 2000 side impacts of
 # side_impacts.toml: within a lane 48.7 -> 78.9 % (the slide alone) -> 84.0 % (the spin too),
 # median peak deviation 3.31 -> 1.42 -> 1.30 m, recovered 99.1 -> 98.6 -> 99.5 %.
+# A car moving off its path faster than AWAY_MPS across it is handled as sliding off whatever
+# its sideslip: a body the impact has turned with its velocity, away from the path, gripping,
+# takes that velocity back sooner braked against it as well as steered (within a lane
+# 84.0 -> 85.4 % at any AWAY_MPS from 0.5 to 2 m/s; without the sideslip test at all, the
+# brakes fight the steering on a mild impact in a bend, u-turn-v0's, and it is not recovered).
 SLIDE_MPS = 0.2
 SLIDE_EY_M = 0.1
 SLIDE_BETA_RAD = 0.05
@@ -170,6 +175,7 @@ CATCH_RAD = 0.3
 CATCH_ALPHA = 4.0  # rad/s²
 STOP_RAD = 2.0
 NEXT_ALPHA = 3.0  # rad/s²
+AWAY_MPS = 2.0
 
 
 def envelope(model: int, p: tuple) -> tuple[float, float]:
@@ -221,6 +227,25 @@ def _row(c, vx, j):
 
 
 @njit(cache=True, forceinline=True)
+def _asked(c, speed, d, wz_path):
+    """The yaw rate the steering d asks at this speed: the steady state's (the model's own,
+    its understeer included, from the table), within the friction's μ·g/v; as production ESC
+    takes its reference from the steering wheel. The path's where the speed is nought.
+
+    (With the path's yaw rate as its target, ESC fought the steering wherever the car was far
+    off the path's heading, and held back its tractive force: a car that had spun round and
+    was turning back crept along at walking pace to the end of the run. Measured on
+    side_impacts.toml's feedback: recovered 99.6 -> 100 %, the eight runs that ended so; on
+    controllers.toml's linear tyres the median peak deviation 0.925 -> 0.923 m.)
+    """
+    per_kappa = _row(c, speed, 7)
+    if speed <= 0.0 or per_kappa == 0.0:
+        return wz_path
+    bound = c[YAW_BOUND] / speed
+    return min(max(speed * d / per_kappa, -bound), bound)
+
+
+@njit(cache=True, forceinline=True)
 def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     """New steering rate and force from the state; the steering ramps from where it is."""
     i, e_y, theta, station = project(path, x, y, cs[L.PATH_I])
@@ -242,6 +267,11 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     period = c[L.UPDATE_STEPS] * h
     target = d_now + u * period
     sliding = False
+    # (Linear tyres know no friction circle to turn: no slide across the path.)
+    sin_h, cos_h, across = 0.0, 0.0, 0.0
+    if c[ZF_PEAK] < math.inf:
+        sin_h, cos_h = math.sin(heading), math.cos(heading)
+        across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
     # With wheel brakes, a sliding car's yaw rate is aimed back to the path's heading (esc.hold).
     wz_hold = math.nan
     if c[L.WHEEL_BRAKES] != 0.0:
@@ -297,19 +327,16 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
         if holding:
             wz_target = wz_hold
         else:
-            wz_target = esc.target(wz, wz_path, c[ESC_BETA] * math.atan2(vy, abs(vx)))
+            wz_target = esc.target(wz, _asked(c, speed, d_now, wz_path),
+                                   c[ESC_BETA] * math.atan2(vy, abs(vx)))
         mz = esc.moment(wz, wz_target, p)
-        # (Linear tyres know no friction circle to turn: none of this.)
-        sin_h, cos_h, across = 0.0, 0.0, 0.0
-        if c[ZF_PEAK] < math.inf:
-            sin_h, cos_h = math.sin(heading), math.cos(heading)
-            across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
         rel = wz - wz_path
         off = (abs(across) > SLIDE_MPS
                and (across * e_y_raw >= 0.0 or abs(e_y_raw) < SLIDE_EY_M))
         spin = sliding and abs(rel) > SPIN_RAD_S  # (sliding: saturating tyres only)
+        away = abs(across) > AWAY_MPS and across * e_y_raw >= 0.0
         if ((off or spin)
-                and abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD
+                and (abs(math.atan2(vy, vx)) > SLIDE_BETA_RAD or away)
                 and math.hypot(vx, vy) > SLIDE_MIN_SPEED_MPS):
             # Sliding off the path: every wheel's force against the slide; spinning, the yaw
             # moment (esc.against). Where the yaw would stop at CATCH_ALPHA:
