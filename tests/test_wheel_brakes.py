@@ -209,19 +209,25 @@ def test_a_side_impact_the_heading_hold_keeps_within_a_lane():
     assert m["recovered"] and m["peak_lateral_deviation_m"] < 1.75, m
 
 
-def _side_impact_56(wheel_brakes=True):
-    """One of side_impacts.toml's 2000 (index 56: a 1218 kg striker at 14.5 m/s and 67°,
-    1.3 m behind the CG, the ego at 23.6 m/s): it spins the car at 5 rad/s."""
+def _side_impact(name, vx0, speed, heading_deg, mass, offset_m, wheel_brakes=True):
+    """One of side_impacts.toml's 2000 impacts on the left side, as that file runs it."""
     return validate({
-        "name": "side-impact-56", "backend": "model", "duration": 20.0, "substep": 0.001,
+        "name": name, "backend": "model", "duration": 20.0, "substep": 0.001,
         "log_interval": 0.01, "vehicle": {"preset": "paper", "length": 4.5, "width": 1.8},
         "model": {"name": "generalized", "tyres": "fiala"},
-        "collision": {"vx0": 23.633972473454214, "striker": {
-            "mass": 1218.2993496576996, "speed": 14.461490580909835,
-            "heading_deg": -66.91673024620218, "face": "left",
-            "offset_m": -1.2980731529257001, "restitution": 0.1, "contact_friction": 0.5}},
+        "collision": {"vx0": vx0, "striker": {
+            "mass": mass, "speed": speed, "heading_deg": heading_deg, "face": "left",
+            "offset_m": offset_m, "restitution": 0.1, "contact_friction": 0.5}},
         "control": {"kind": "feedback", "preset": "paper-case2-generalized",
                     "wheel_brakes": wheel_brakes}}, "t")
+
+
+def _side_impact_56(wheel_brakes=True):
+    """Index 56: a 1218 kg striker at 14.5 m/s and 67°, 1.3 m behind the CG, the ego at
+    23.6 m/s: it spins the car at 5 rad/s."""
+    return _side_impact("side-impact-56", 23.633972473454214, 14.461490580909835,
+                        -66.91673024620218, 1218.2993496576996, -1.2980731529257001,
+                        wheel_brakes)
 
 
 def test_a_spin_beyond_catching_is_slowed_to_stop_at_the_paths_heading_next_time_round():
@@ -256,3 +262,36 @@ def test_next_pass_slows_only_a_spin_too_fast_to_stop_at_the_next_heading():
     # Turning away from it, the next time round is 2π − 0.5 rad ahead: 5.9 rad/s stops there.
     assert esc.next_pass(5.5, 0.5, 3.0, p) == 0.0
     assert esc.next_pass(6.5, 0.5, 3.0, p) < 0.0
+
+
+def test_a_body_turned_with_its_velocity_off_the_path_is_braked_against_it():
+    """Side impact 167 (a 1595 kg striker at 17.8 m/s from 140°, the ego at 23.0 m/s): the
+    impact turns the body with its velocity, 15° off the path and 4 m/s across it, its
+    sideslip within 3-5° (gripping, not sliding). Steered back alone it went 3.8 m off its
+    path; braked against the velocity across the path as a slide is (feedback.AWAY_MPS),
+    2.95 m."""
+    takeover = model_takeover(_side_impact("side-impact-167", 22.983335660415584,
+                                           17.752538206566946, -139.94954032068625,
+                                           1595.3077671790697, 0.8746876359935036))
+    takeover.advance(20.0)
+    m, tr = takeover.metrics(), takeover.trajectory()
+    t = np.asarray(tr["t"])
+    at = int(np.searchsorted(t, 0.2))
+    beta = math.atan2(tr["vy"][at], tr["vx"][at])
+    assert abs(beta) < 0.1 and abs(tr["heading_error"][at]) > 0.25  # gripping, turned away
+    assert m["recovered"] and m["peak_lateral_deviation_m"] < 3.2, m
+
+
+def test_esc_follows_the_steering_of_a_car_turning_back_from_across_its_path():
+    """Side impact 1446 (a 2683 kg striker at 17.0 m/s from 65° at the CG, the ego at
+    24.9 m/s) leaves the car at rest facing backwards, 5.9 m off its path. With the path's yaw
+    rate as its target, ESC braked against the steering's turn back and held the tractive
+    force: the car crept at 2 m/s to the end of the run, not recovered. Aimed at the yaw rate
+    the steering asks (as production ESC is), the car turns back and is on its path again."""
+    takeover = model_takeover(_side_impact("side-impact-1446", 24.856773144488773,
+                                           17.040356041448575, -65.43572205272964,
+                                           2682.872403402289, 0.12847017578320985))
+    takeover.advance(20.0)
+    m, tr = takeover.metrics(), takeover.trajectory()
+    assert m["recovered"], m
+    assert np.asarray(tr["vx"])[-1] > 15.0  # back at speed
