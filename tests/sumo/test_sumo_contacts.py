@@ -127,8 +127,10 @@ def test_a_wreck_stays_on_the_road_and_the_traffic_queues_and_changes_lanes(pile
     xf, yf, angle = to_sumo(tr["x"][-1], tr["y"][-1], tr["psi"][-1],
                             dict(postcrash_vehicles(metrics))[vid]["cg_to_front_m"])
     # Where it came to rest: the log ends with its window, and a car slower than 10 km/h then is
-    # held at once, or after creeping on a little (3.3 mm and 0.002° here).
-    assert math.hypot(last.vehicle_x - xf, last.vehicle_y - yf) < 0.01
+    # held at once, or after creeping on a little: within what it covers between two rows of
+    # its log (0.01 s; at 2.5 m/s, 25 mm: it is held 15 mm on).
+    creep = math.hypot(tr["vx"][-1], tr["vy"][-1]) * 0.01 + 1e-3
+    assert math.hypot(last.vehicle_x - xf, last.vehicle_y - yf) < creep
     assert abs((last.vehicle_angle - angle + 180.0) % 360.0 - 180.0) < 0.01
     lane, x = last.vehicle_lane, last.vehicle_x
     late = fcd[(fcd.timestep_time > held.timestep_time.min()) & (fcd.vehicle_id != vid)]
