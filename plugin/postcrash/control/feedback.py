@@ -235,11 +235,13 @@ def _asked(c, speed, d, wz_path):
     (With the path's yaw rate as its target, ESC fought the steering wherever the car was far
     off the path's heading, and held back its tractive force: a car that had spun round and
     was turning back crept along at walking pace to the end of the run. Measured on
-    side_impacts.toml's feedback: recovered 99.6 -> 100 %, the eight runs that ended so; on
+    side_impacts.toml's feedback: recovered 99.6 -> 99.95 %, the eight runs that ended so; on
     controllers.toml's linear tyres the median peak deviation 0.925 -> 0.923 m.)
     """
+    if speed <= 0.0:
+        return wz_path
     per_kappa = _row(c, speed, 7)
-    if speed <= 0.0 or per_kappa == 0.0:
+    if per_kappa == 0.0:
         return wz_path
     bound = c[YAW_BOUND] / speed
     return min(max(speed * d / per_kappa, -bound), bound)
@@ -267,11 +269,6 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
     period = c[L.UPDATE_STEPS] * h
     target = d_now + u * period
     sliding = False
-    # (Linear tyres know no friction circle to turn: no slide across the path.)
-    sin_h, cos_h, across = 0.0, 0.0, 0.0
-    if c[ZF_PEAK] < math.inf:
-        sin_h, cos_h = math.sin(heading), math.cos(heading)
-        across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
     # With wheel brakes, a sliding car's yaw rate is aimed back to the path's heading (esc.hold).
     wz_hold = math.nan
     if c[L.WHEEL_BRAKES] != 0.0:
@@ -330,6 +327,11 @@ def update(c, cs, t, h, vx, vy, wz, x, y, psi, p, path):
             wz_target = esc.target(wz, _asked(c, speed, d_now, wz_path),
                                    c[ESC_BETA] * math.atan2(vy, abs(vx)))
         mz = esc.moment(wz, wz_target, p)
+        # (Linear tyres know no friction circle to turn: none of this.)
+        sin_h, cos_h, across = 0.0, 0.0, 0.0
+        if c[ZF_PEAK] < math.inf:
+            sin_h, cos_h = math.sin(heading), math.cos(heading)
+            across = vx * sin_h + vy * cos_h  # the velocity along the path's normal
         rel = wz - wz_path
         off = (abs(across) > SLIDE_MPS
                and (across * e_y_raw >= 0.0 or abs(e_y_raw) < SLIDE_EY_M))
