@@ -167,7 +167,10 @@ class EgoRun:
         if not self.present or not self.active:
             return
         if self.vid not in self.sim.vehicle.getIDList():
-            self._gone(STATUS_LEFT_NETWORK)
+            if self.driving or self.held is not None:
+                self._gone(STATUS_LEFT_NETWORK)
+            else:  # handed back, SUMO drove it to its route's end: its record stands
+                self.present = False
             return
         neighbours = dict(self.sim.vehicle.getContextSubscriptionResults(self.vid))
         neighbours.pop(self.vid, None)
@@ -481,9 +484,12 @@ class Recovery(StepListener):
         rate of their last step."""
         seen: dict[str, HostBody] = {}
         ours = {run.vid for run in self._runs() if run.driving or run.held is not None}
+        # The neighbours are SUMO's report of its step; a vehicle may have left since (one
+        # postcrash drove, taken off the road by its run's observe, or by another recovery's).
+        present = set(self.sim.vehicle.getIDList())
         for run in driving:
             for vid, v in run.neighbours.items():
-                if vid in ours or vid in seen:
+                if vid in ours or vid in seen or vid not in present:
                     continue
                 length, width = v[tc.VAR_LENGTH], v[tc.VAR_WIDTH]
                 x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
