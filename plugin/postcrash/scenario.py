@@ -561,9 +561,14 @@ class MetricsSection(_Section):
         0.05, description="[rad/s] ... and the yaw rate relative to the path's at most this ...")
     hold_s: NonNegative = Field(
         2.0, description='[s] ... from some time to the end of the run, held at least this long.')
+    allow_truncated: bool = Field(
+        False, description=(
+            "Run a recovery window the host's end cuts short (SUMO's end, a highway-env "
+            "episode's length), marked: `window_s` what ran, status `truncated`, never "
+            "recovered. False: such a window is an error before anything runs."))
 
     def thresholds(self) -> Thresholds:
-        return Thresholds(**dict(self))
+        return Thresholds(**self.model_dump(exclude={"allow_truncated"}))
 
 
 # [highway] keys that are highway-env config keys; an environment gets those its own config has.
