@@ -875,8 +875,10 @@ class Scenario(_Section):
         begin, end = self.sumo.begin, self.sumo.end_s
         for i, event in enumerate(events):
             key = "collision" if not isinstance(self.collision, list) else f"collision[{i}]"
-            if end is not None and event.time >= end:
-                raise ValueError(f"{key}.time|{event.time}|a time before sumo.end ({end} s)")
+            if end is not None and event.time >= end:  # the window's own: sumo/window.py
+                last = end - (step if self.metrics.allow_truncated else self.duration)
+                raise ValueError(f"{key}.time|{event.time}|an impact before SUMO's end "
+                                 f"({end:g} s): at most {last:g} s")
             if event.time < begin:
                 raise ValueError(f"{key}.time|{event.time}|a time after the simulation's "
                                  f"begin ({begin} s)")

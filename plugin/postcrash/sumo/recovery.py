@@ -44,6 +44,7 @@ from postcrash.scene import (
 )
 from postcrash.sumo.frames import from_sumo, to_sumo
 from postcrash.sumo.route_path import route_path
+from postcrash.sumo.window import STATUS_TRUNCATED, attached_end, check_windows
 from postcrash.takeover import EgoState, Takeover
 from postcrash.vehicle import VehicleParams
 
@@ -350,6 +351,16 @@ class EgoRun:
 
     def metrics(self, ssm_min_ttc: float | None = None) -> dict[str, object]:
         record = self.takeover.metrics()
+        tk = self.takeover
+        window = min(tk.t, tk.duration)
+        if self.active and self.present and self.driving and \
+                window < tk.duration - 0.5 * self.step_length:
+            # The simulation ended inside its window (metrics.allow_truncated, or a vehicle
+            # struck late): what ran is no verdict.
+            record["status"], record["recovered"] = STATUS_TRUNCATED, None
+            record["time_to_recovery_s"] = None
+            record["recovered_reason"] = (f"the simulation ended {window:g} s into the "
+                                          f"{tk.duration:g} s window")
         if self.status is not None:
             record["status"] = self.status
         n = self.neighbourhood
@@ -359,6 +370,8 @@ class EgoRun:
             "outcome": self.outcome,
             "left_road_s": self.left_road_s,
             "impact_time_s": self.impact_time,
+            "duration_s": tk.duration,
+            "window_s": round(window, 9),  # what ran of it: less where the vehicle left
             "vx0_mps": self.takeover.start.vx,
             "lane_at_impact": self.lane_at_impact,
             "lane_at_end": self.final_lane,
@@ -727,6 +740,7 @@ def _recovery(sim, ego: str, time: float, keywords: dict[str, Any]) -> Recovery:
             "sumo": keywords.get("sumo", {}),
             "collision": {**collision, "vehicle": ego, "time": float(time)}}
     scenario = from_keywords(data, ATTACH, attached=True, step_length=dt)
+    check_windows(scenario, attached_end(sim), dt, "the simulation's --end", ATTACH, "time")
     return Recovery(sim, scenario, scenario.collision, ATTACH)
 
 

@@ -11,12 +11,14 @@ from postcrash.errors import InputError
 from postcrash.scenario import Scenario
 from postcrash.sumo import host
 from postcrash.sumo.recovery import Recovery
+from postcrash.sumo.window import check_windows, end_named
 
 
 def run_sumo(scenario: Scenario, folder: Path, source: str) -> list[Recovery]:
     """Run the whole simulation, writing SUMO's outputs into ``folder``; the recoveries that
     started, in the order of their impacts."""
     events = sorted(scenario.collisions(), key=lambda e: e.time)
+    check_windows(scenario, scenario.sumo.end_s, scenario.sumo.step, end_named(scenario), source)
     sim = host.start(scenario, folder, [e.vehicle for e in events], source)
     recoveries = [Recovery(sim, scenario, e, source, scenario.sumo.route_files) for e in events]
     if scenario.sumo.end_s is not None:
