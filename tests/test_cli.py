@@ -18,7 +18,7 @@ def test_run_writes_the_run_folder(cli, tmp_path):
     out = tmp_path / "run"
     r = cli("run", CASE1, "-o", out)
     assert r.returncode == 0, r.stderr
-    assert "recovered yes" in r.stdout
+    assert "recovered after" in r.stdout and "not recovered" not in r.stdout
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["recovered"] is True and metrics["status"] == "ok"
     table = pq.read_table(out / "trajectory.parquet")
@@ -30,13 +30,17 @@ def test_run_writes_the_run_folder(cli, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
-def test_run_replaces_an_old_folder_whole(cli, tmp_path):
+def test_run_replaces_its_own_previous_output_whole(cli, tmp_path):
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "stale.txt").write_text("old")
+    assert cli("run", CASE1, "-o", out, "--set", "duration=3").returncode == 0
+    # A file of the earlier run's that this one does not write goes with it: postcrash wrote it.
+    (out / "trajectory_striker.parquet").write_bytes((out / "trajectory.parquet").read_bytes())
+    marker = json.loads((out / ".postcrash.json").read_text())
+    marker["files"].append("trajectory_striker.parquet")
+    (out / ".postcrash.json").write_text(json.dumps(marker))
     r = cli("run", CASE1, "-o", out, "--set", "control.kind=none")
     assert r.returncode == 0, r.stderr
-    assert not (out / "stale.txt").exists()
+    assert not (out / "trajectory_striker.parquet").exists()
     assert json.loads((out / "metrics.json").read_text())["recovered"] is False
 
 

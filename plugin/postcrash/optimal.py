@@ -562,14 +562,14 @@ def _finite(record):
 
 
 
-def write_optimal(result: OracleResult, target) -> None:
+def write_optimal(result: OracleResult, target, overwrite: bool = False) -> None:
     """``trajectory.parquet`` (a run's columns, the wheel brakes beside), ``optimal.json`` and
     ``optimal.png`` (the optimum beside the scenario's own controller), all or nothing."""
     from postcrash.outputs import output_dir, write_json, write_table
     from postcrash.plots import plot_optimal
 
     record = result.record
-    with output_dir(target) as folder:
+    with output_dir(target, "optimal", overwrite) as folder:
         write_table(folder / "trajectory.parquet", result.trajectory)
         write_json(folder / "optimal.json", record)
         warm = record["warm_start"]

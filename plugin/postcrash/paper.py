@@ -50,14 +50,14 @@ def max_abs_in_window(trajectory: dict[str, np.ndarray], key: str,
     return float(np.abs(trajectory[key][inside]).max())
 
 
-def reproduce(target: Path) -> list[RunResult]:
+def reproduce(target: Path, overwrite: bool = False) -> list[RunResult]:
     runs: dict[tuple[int, str, bool], RunResult] = {}
     for case in CASES:
         for model in MODELS:
             for controlled in (True, False):
                 scenario = paper_scenario(case, model, controlled)
                 runs[case, model, controlled] = run_scenario(scenario)
-    with output_dir(target) as folder:
+    with output_dir(target, "paper", overwrite) as folder:
         for (case, model, controlled), result in runs.items():
             run_folder = folder / "runs" / scenario_name(case, model, controlled)
             run_folder.mkdir(parents=True)

@@ -165,7 +165,7 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
     from postcrash.plots import plot_sumo_run
 
     plot_sumo_run(folder / "fcd.parquet", [r.run for r in recoveries], folder / "run.png",
-                  scenario.name)
+                  scenario.name, collisions=collisions)
     return result
 
 
@@ -211,9 +211,10 @@ def write_run(result: RunResult, folder: Path) -> None:
 
 
 def run_to(scenario: Scenario, target: Path, source: str = "scenario",
-           progress=None) -> RunResult:
-    """Run and write the run folder at ``target``, all or nothing."""
-    with output_dir(target) as folder:
+           progress=None, overwrite: bool = False) -> RunResult:
+    """Run and write the run folder at ``target``, all or nothing (``outputs.claim`` says
+    what it may replace)."""
+    with output_dir(target, "run", overwrite) as folder:
         result = run_scenario(scenario, folder, source, progress)
         write_run(result, folder)
     return result

@@ -15,7 +15,7 @@ from postcrash.batch.experiment import load_experiment
 from postcrash.paper import paper_scenario
 from postcrash.runner import run_scenario
 
-from ..conftest import REPO, run_cli
+from ..conftest import REPO, run_cli, snapshot
 from .conftest import (
     SCENARIOS,
     children,
@@ -177,8 +177,16 @@ def test_sigint_keeps_finished_runs_and_resume_completes(tmp_path):
     batch.send_signal(signal.SIGINT)
     _, stderr = batch.communicate(timeout=120)
     assert batch.returncode == 130, stderr
+    assert f"postcrash batch {exp} -o {out} --workers 2 --resume` continues" in stderr
     kept = len(list((out / "parts").glob("part-*.parquet")))
     assert 2 <= kept < HOST_RUNS
+    # Again without --resume: refused, the finished runs untouched.
+    before = snapshot(out)
+    r = run_cli("batch", exp, "-o", out, "--workers", "2")
+    assert r.returncode == 2
+    assert (f"{out}: {kept} of {HOST_RUNS} runs done here: --resume continues, --overwrite "
+            "starts again") in r.stderr
+    assert snapshot(out) == before
     r = run_cli("batch", exp, "-o", out, "--workers", "2", "--resume")
     assert r.returncode == 0, r.stderr
     assert f"resuming: {kept} of {HOST_RUNS} runs done, {HOST_RUNS - kept} to run" in r.stderr

@@ -11,6 +11,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from postcrash.outputs import is_postcrash_video
 from postcrash.scenario import load_scenario
 
 from ..conftest import SCENARIOS, run_cli
@@ -77,6 +78,7 @@ def test_roundabout_scenario_recovers_and_its_video_shows_the_takeover(tmp_path)
     out = tmp_path / "rb.mp4"
     r = run_cli("video", scenario, "-o", out)
     assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert is_postcrash_video(out)  # so a later `postcrash video -o` may replace it
     s = load_scenario(scenario)
     reader = imageio.get_reader(out)
     assert reader.get_meta_data()["fps"] == 15  # roundabout-v0's frames, real time

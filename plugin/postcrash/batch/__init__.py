@@ -16,7 +16,7 @@ from postcrash.outputs import write_json
 
 
 def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = None,
-              resume: bool = False) -> dict:
+              resume: bool = False, overwrite: bool = False) -> dict:
     """Run an experiment (what ``postcrash batch`` does).
 
     Model-backend runs go in chunks through the parallel batch kernel, host-backend runs one
@@ -31,6 +31,8 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         dask: A Dask scheduler's address (``tcp://HOST:PORT``), ``"local"`` for a
             LocalCluster of ``workers`` processes, or None for no Dask.
         resume: Finish an interrupted experiment in ``target`` rather than start afresh.
+        overwrite: Start afresh in a folder that holds runs of a previous batch (only what
+            postcrash wrote there is deleted).
 
     Returns:
         The summary, as ``summary.json`` has it.
@@ -50,7 +52,7 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         raise InputError(f"--workers {workers}: expected at least 1")
     plan = experiment.plan()
     store = ResultStore(target, experiment.fingerprint(), experiment.key_types(), resume,
-                        str(path))
+                        str(path), len(plan), overwrite)
     todo = [r for r in plan if r.run_id not in store.done]
     if resume:
         print(f"resuming: {len(plan) - len(todo)} of {len(plan)} runs done, {len(todo)} to run",

@@ -14,6 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from postcrash.errors import InputError
+from postcrash.outputs import claim, write_marker
 
 # Every column a row may have, in order after run_id, index and the varied keys.
 METRIC_COLUMNS: dict[str, pa.DataType] = {
@@ -68,24 +69,60 @@ def schema(key_types: dict[str, type]) -> pa.Schema:
     return pa.schema(fields)
 
 
+# What a batch writes into its folder: all postcrash deletes there on --overwrite.
+BATCH_ENTRIES = ("experiment.json", "parts", "runs", "results.parquet", "results.tmp",
+                 "summary.json", "recovery_map.png", "recovered_fraction.png", "histograms.png",
+                 "recovery_by_delta_v.png", "multiple_events.png")
+
+
+def runs_done(folder: Path) -> int:
+    """How many runs a batch folder holds (its parts and its merged results)."""
+    files = [*sorted((folder / "parts").glob("*.parquet")), folder / "results.parquet"]
+    ids: set[str] = set()
+    for path in files:
+        if path.is_file():
+            ids.update(pq.read_table(path, columns=["run_id"]).column("run_id").to_pylist())
+    return len(ids)
+
+
 class ResultStore:
     def __init__(self, folder: Path, fingerprint: str, key_types: dict[str, type],
-                 resume: bool, source: str) -> None:
+                 resume: bool, source: str, total: int, overwrite: bool = False) -> None:
         self.folder = folder
         self.parts = folder / "parts"
         self.results = folder / "results.parquet"
         self.schema = schema(key_types)
-        marker = folder / "experiment.json"
+        experiment = folder / "experiment.json"
+        # Foreign files, or another command's output without --overwrite, are refused here.
+        found = claim(folder, "batch", overwrite)
+        ours = found is not None and found["command"] == "batch" and experiment.exists()
+        before = json.loads(experiment.read_text()) if ours else {}
         if resume:
-            if not marker.exists():
+            if not ours:
                 raise InputError(f"{source}: --resume: {folder} holds no experiment to resume")
-            if json.loads(marker.read_text())["fingerprint"] != fingerprint:
+            if before["fingerprint"] != fingerprint:
                 raise InputError(f"{source}: --resume: {folder} holds another experiment (or "
-                                 "this one was edited since)")
+                                 "this one was edited since); --overwrite starts again")
         else:
-            shutil.rmtree(folder, ignore_errors=True)
-            folder.mkdir(parents=True)
-            marker.write_text(json.dumps({"fingerprint": fingerprint}) + "\n")
+            done = runs_done(folder) if ours else 0
+            if done and not overwrite:
+                if before["fingerprint"] == fingerprint:
+                    raise InputError(f"-o {folder}: {done} of {before.get('runs', total)} runs "
+                                     "done here: --resume continues, --overwrite "
+                                     "starts again")
+                raise InputError(f"-o {folder}: {done} runs of another experiment (or this "
+                                 "one before an edit) done here: --overwrite starts again, or "
+                                 "choose another folder")
+            for name in (found or {}).get("files", []):
+                path = folder / name
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path)
+                elif path.exists() or path.is_symlink():
+                    path.unlink()
+            folder.mkdir(parents=True, exist_ok=True)
+            experiment.write_text(json.dumps({"fingerprint": fingerprint, "runs": total})
+                                  + "\n")
+            write_marker(folder, "batch", list(BATCH_ENTRIES))
         self.parts.mkdir(exist_ok=True)
         self.done: set[str] = set(self._table().column("run_id").to_pylist())
         self._count = len(list(self.parts.glob("part-*.parquet")))

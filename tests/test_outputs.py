@@ -1,0 +1,103 @@
+"""A folder postcrash writes is new, empty or its own: nothing a user made is deleted."""
+
+import json
+
+import pytest
+
+from postcrash.outputs import VIDEO_TAG, is_postcrash_video
+
+from .conftest import SCENARIOS, snapshot
+
+CASE1 = SCENARIOS / "paper_case1_generalized.toml"
+EXPERIMENT = """base = "{base}"
+runs = 4
+seed = 1
+[vary]
+"collision.vy0" = {{uniform = [0.0, 20.0]}}
+"""
+
+# Every command that writes a folder (or the video's file), as a user would type it.
+COMMANDS = {
+    "run": ["run", CASE1],
+    "tune": ["tune", CASE1],
+    "optimal": ["optimal", SCENARIOS / "side_impact.toml"],
+    "paper": ["paper"],
+    "batch": ["batch", "{experiment}"],
+}
+
+
+def _args(command: str, tmp_path) -> list:
+    experiment = tmp_path / "exp.toml"
+    experiment.write_text(EXPERIMENT.format(base=CASE1))
+    return [str(a).format(experiment=experiment) for a in COMMANDS[command]]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_folder_of_the_users_is_refused_and_left_as_it_was(cli, tmp_path, command):
+    own = tmp_path / "out" / "own"
+    own.mkdir(parents=True)
+    (own / "notes.txt").write_text("mine\n")
+    (own / "data").mkdir()
+    (own / "data" / "x.csv").write_text("1,2\n")
+    before = snapshot(tmp_path / "out")
+    r = cli(*_args(command, tmp_path), "-o", own)
+    assert r.returncode == 2, r.stderr
+    assert f"-o {own}: the folder holds files postcrash did not write" in r.stderr
+    assert "data, notes.txt" in r.stderr and "Traceback" not in r.stderr
+    assert snapshot(tmp_path / "out") == before
+    # --overwrite does not make them postcrash's either.
+    r = cli(*_args(command, tmp_path), "-o", own, "--overwrite")
+    assert r.returncode == 2 and "postcrash did not write" in r.stderr
+    assert snapshot(tmp_path / "out") == before
+
+
+def test_a_users_file_in_a_previous_output_is_refused_and_kept(cli, tmp_path):
+    out = tmp_path / "run"
+    assert cli("run", CASE1, "-o", out, "--set", "duration=2").returncode == 0
+    (out / "notes.txt").write_text("mine\n")
+    before = snapshot(out)
+    for extra in ([], ["--overwrite"]):
+        r = cli("run", CASE1, "-o", out, *extra)
+        assert r.returncode == 2
+        assert "a previous `postcrash run` output with files postcrash did not write in it " \
+            "(notes.txt)" in r.stderr
+        assert snapshot(out) == before
+
+
+def test_another_commands_output_needs_overwrite(cli, tmp_path):
+    out = tmp_path / "run"
+    assert cli("run", CASE1, "-o", out, "--set", "duration=2").returncode == 0
+    before = snapshot(out)
+    r = cli("tune", CASE1, "-o", out)
+    assert r.returncode == 2
+    assert "holds a previous `postcrash run` output; --overwrite replaces it" in r.stderr
+    assert snapshot(out) == before
+    r = cli("tune", CASE1, "-o", out, "--overwrite", "--set", "duration=2")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / ".postcrash.json").read_text())["command"] == "tune"
+    assert not (out / "metrics.json").exists() and (out / "control.toml").exists()
+
+
+def test_an_empty_folder_and_a_new_one_are_written(cli, tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for out in (empty, tmp_path / "a" / "new"):
+        r = cli("run", CASE1, "-o", out, "--set", "duration=2")
+        assert r.returncode == 0, r.stderr
+        marker = json.loads((out / ".postcrash.json").read_text())
+        assert marker == {"written_by": "postcrash", "command": "run",
+                          "files": ["metrics.json", "scenario.json", "trajectory.parquet"]}
+
+
+def test_a_video_that_is_not_postcrash_s_is_refused_and_kept(cli, tmp_path):
+    clip = tmp_path / "clip.mp4"
+    clip.write_bytes(b"\x00\x00\x00\x18ftypmp42 a user's own video")
+    before = snapshot(tmp_path)
+    for extra in ([], ["--overwrite"]):
+        r = cli("video", SCENARIOS / "highway_case1.toml", "-o", clip, *extra)
+        assert r.returncode == 2
+        assert f"-o {clip}: a file postcrash did not write" in r.stderr
+        assert snapshot(tmp_path) == before
+    assert not is_postcrash_video(clip)
+    clip.write_bytes(b"...." + f"comment\x00{VIDEO_TAG}".encode())
+    assert is_postcrash_video(clip)
