@@ -68,8 +68,16 @@ def paper(tmp: Path, numbers: dict) -> None:
 
 
 def sumo(tmp: Path, numbers: dict) -> None:
-    """The README's main job (the paper's law in traffic) and the feedback controller on a
-    .sumocfg of the user's (the TraCI-loop example's scenario)."""
+    """The README's main job (the paper's law and the feedback controller on the same impact
+    in the same traffic), its single run, and the feedback controller on a .sumocfg of the
+    user's (the TraCI-loop example's scenario)."""
+    fields = ("recovered", "time_to_recovery_s", "peak_lateral_deviation_m", "status",
+              "impacts", "secondary_impacts", "vehicles_involved", "expected_mais3_occupants")
+    postcrash("run", "scenarios/sumo_case1.toml", "-o", tmp / "main", "--compare", "feedback")
+    keep(tmp / "main" / "run.png", "sumo_case1_compare.png")
+    comparison = json.loads((tmp / "main" / "comparison.json").read_text())
+    numbers["sumo_case1_compare"] = {kind: {k: run["metrics"][k] for k in fields}
+                                     for kind, run in comparison.items()}
     for name in ("sumo_case1", "sumo_config"):
         postcrash("run", f"scenarios/{name}.toml", "-o", tmp / name)
         keep(tmp / name / "run.png", f"{name}_run.png")

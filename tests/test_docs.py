@@ -145,9 +145,10 @@ def test_a_python_block_runs(block, tmp_path):
 @pytest.mark.parametrize("block", distinct("sh"), ids=str)
 def test_a_sh_block_runs(block, tmp_path):
     """From a folder of the user's with the repository's scenarios and networks, postcrash on
-    the PATH as in an activated environment."""
+    the PATH as in an activated environment, and at .venv/bin/postcrash as the README has it."""
     for name in ("scenarios", "networks"):
         (tmp_path / name).symlink_to(REPO / name)
+    (tmp_path / ".venv").symlink_to(sys.prefix)
     path = f"{os.path.dirname(sys.executable)}{os.pathsep}{os.environ['PATH']}"
     r = subprocess.run(["bash", "-euo", "pipefail", "-c", block.code], cwd=tmp_path,
                        capture_output=True, text=True, timeout=600, env={**os.environ,
