@@ -256,6 +256,10 @@ def _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_spee
                                                   p, d, f, d_half, f_half, d_end, f_end, b,
                                                   floor)
             _, nvy, nwz = kinematic(nvx, d_end, f_end, p)
+            if not (abs(nvx) < _BLOWUP_MPS and abs(nwz) < _BLOWUP_RAD_S
+                    and math.isfinite(nvy + nx + ny + npsi)):
+                diverged = k  # a vehicle beyond the physics (a mass of 1e-300 kg, say)
+                break
             if first_kinematic < 0:
                 first_kinematic = k
         vx, vy, wz = _flush(nvx), _flush(nvy), _flush(nwz)

@@ -245,6 +245,11 @@ class SumoSection(_Section):
             if not Path(f).is_file():
                 raise ValueError(f"config|{self.config!r}|a config whose files exist "
                                  f"({f} does not)")
+        _check_root(net_file, "network" if self.network else "config", "net",
+                    "a SUMO network (<net>, as netconvert writes)")
+        for f in route_files:
+            _check_root(f, "routes" if self.routes is not None else "config", "routes",
+                        "a SUMO route file (<routes>)")
         self._effective.update(
             step=self.step_length or option("step-length", float,
                                             1.0 if self.config else DEFAULT_STEP_S),
@@ -275,6 +280,17 @@ class SumoSection(_Section):
     @property
     def route_files(self) -> list[str]:
         return self._effective["route_files"]
+
+
+def _check_root(path: str, key: str, tag: str, expected: str) -> None:
+    """That a SUMO input file is XML with the root SUMO expects: its first element only (a
+    network is megabytes), so a file that is not one is an error here, not SUMO's later."""
+    try:
+        _, root = next(ET.iterparse(path, events=("start",)))
+    except (ET.ParseError, StopIteration) as e:
+        raise ValueError(f"{key}|{path!r}|{expected}; the file is not XML ({e})") from None
+    if root.tag != tag:
+        raise ValueError(f"{key}|{path!r}|{expected}; its root element is <{root.tag}>")
 
 
 DEFAULT_STEP_S = 0.1  # s, SUMO's step for a network and routes of postcrash's
@@ -983,7 +999,8 @@ def apply_sets(data: dict, assignments: list[str], source: str) -> dict:
 
 def read_toml(path: Path) -> dict:
     try:
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: a byte-order mark (as some Windows editors write) is not part of TOML.
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise InputError(f"{path}: no such file; expected a scenario TOML file") from None
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as e:
