@@ -34,6 +34,9 @@ from postcrash.vehicle import VehicleParams
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
+# Beyond these no road vehicle moves (540 km/h; 8 turns a second): a typo, not an impact.
+SPEED_LIMIT_MPS = 150.0
+YAW_RATE_LIMIT_RAD_S = 50.0
 
 DEFAULT_SUBSTEP_S = 0.001  # s: the model backend's RK4 step, the longest a host's default takes
 # A host's default sub-step is no shorter than this (ten times the RK4 work of 1 ms); where
@@ -451,7 +454,7 @@ class StrikerSection(_Section):
     width: Positive | None = Field(
         None, description="[m] The striker's width; default 1.8, a host's striker its own.")
     speed: NonNegative | None = Field(
-        None, description=(
+        None, le=SPEED_LIMIT_MPS, description=(
             "[m/s] The striker's CG speed; needed for a virtual striker, a host's striker its"
             ' own by default.'))
     heading_deg: float = Field(
@@ -534,15 +537,16 @@ class CollisionSection(_Section):
     from a striker (DESIGN §3.7), and in a host when and to which vehicle."""
 
     vx0: Positive = Field(
-        30.0, description=(
+        30.0, le=SPEED_LIMIT_MPS, description=(
             "[m/s] Model backend: the ego's speed at the impact (a host's ego brings its "
             'own).'))
     vy0: float = Field(
-        0.0, description=(
+        0.0, ge=-SPEED_LIMIT_MPS, le=SPEED_LIMIT_MPS, description=(
             '[m/s] Lateral speed after the impact, left positive (or a striker makes the '
             'impact).'))
     wz0: float = Field(
-        0.0, description='[rad/s] Yaw rate after the impact, counter-clockwise positive.')
+        0.0, ge=-YAW_RATE_LIMIT_RAD_S, le=YAW_RATE_LIMIT_RAD_S,
+        description='[rad/s] Yaw rate after the impact, counter-clockwise positive.')
     time: NonNegative = Field(
         0.0, description=(
             "[s] Host backends: the simulation time of the impact (SUMO's clock; highway-env:"
@@ -1092,6 +1096,10 @@ def _expected(err: dict) -> str:
         return f"a number > {ctx['gt']}"
     if kind == "greater_than_equal":
         return f"a number >= {ctx['ge']}"
+    if kind == "less_than_equal":
+        return f"a number <= {ctx['le']}"
+    if kind == "less_than":
+        return f"a number < {ctx['lt']}"
     if kind == "finite_number":
         return "a finite number"
     if kind in ("float_type", "float_parsing"):
