@@ -20,9 +20,11 @@ class Curve:
     style: str = "-"
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig, path: Path, description: str | None = None) -> None:
+    """``description``: the PNG's own Description text (what a figure marks, for a reader
+    that cannot see it)."""
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, metadata={"Description": description} if description else None)
     plt.close(fig)
 
 
@@ -99,10 +101,13 @@ def offset_polyline(polyline: np.ndarray, distance: float) -> np.ndarray:
     return polyline + distance * at_vertex
 
 
-def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
-                  radius_m: float = 40.0) -> None:
-    """Top-down view of a SUMO run: the lanes, each struck vehicle's path, and the traces of the
-    vehicles that came within ``radius_m`` of it while postcrash drove it."""
+def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str, radius_m: float = 40.0,
+                  collisions: Sequence[dict] | None = None) -> None:
+    """Top-down view of a SUMO run: the lanes, each struck vehicle's path, the traces of the
+    vehicles that came within ``radius_m`` of it while postcrash drove it, and postcrash's
+    impacts: ``collisions`` (the rows of collisions.parquet, each at its contact point), or,
+    where contacts are not resolved (None), each run's impact and the contacts it counted.
+    SUMO's own collision warnings are not postcrash's contacts: they stay in collisions.xml."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
@@ -123,6 +128,11 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
         ax.plot(*centre.T, color="0.75", lw=0.8, ls="--")
         for side in (-0.5, 0.5):
             ax.plot(*offset_polyline(centre, side * width).T, color="0.4", lw=0.6)
+    # Each primary impact is a row where a striker made it; one given as the state after it
+    # has none, and is marked where the recovery starts.
+    with_row = {v for row in collisions or () if row["impact"] == "primary"
+                for v in (row["vehicle_a"], row["vehicle_b"])}
+    marked: list[str] = []
     for run in runs:
         tr = run.takeover.trajectory()
         t0, t1 = run.impact_time, run.impact_time + float(tr["t"][-1])
@@ -143,17 +153,36 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str,
             rows = window & (ids == vid)
             ax.plot(x[rows], y[rows], lw=0.8, alpha=0.7)
         ax.plot(tr["x"], tr["y"], color="red", lw=2.0, label=f"{run.vid} (CG, postcrash)")
-        ax.plot(tr["x"][0], tr["y"][0], "kx", ms=8, label=f"impact at {run.impact_time:g} s")
-        for k, (vid, t_contact, cx, cy) in enumerate(run.neighbourhood.contacts.contacts):
-            ax.plot(cx, cy, "o", mfc="none", mec="k", ms=9,
-                    label="secondary collision (ego CG)" if k == 0 else None)
-            ax.annotate(f"{vid} {t_contact:.1f} s", (cx, cy), textcoords="offset points",
-                        xytext=(4, -12), fontsize=7)
+        if run.vid not in with_row:  # an impact given as the state after it (vy0, wz0)
+            _mark_impact(ax, marked, tr["x"][0], tr["y"][0], "primary", run.vid, None,
+                         run.impact_time)
+        if collisions is None:
+            for vid, t_contact, cx, cy in run.neighbourhood.contacts.contacts:
+                _mark_impact(ax, marked, cx, cy, "secondary", run.vid, vid, t_contact)
+    for row in collisions or ():
+        _mark_impact(ax, marked, row["contact_x"], row["contact_y"], row["impact"],
+                     row["vehicle_a"], row["vehicle_b"], row["time_s"])
     ax.plot([], [], color="C0", lw=0.8, label=f"vehicles within {radius_m:g} m (front bumper)")
     ax.set_xlim(x_lo, x_hi)
     ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{title}: top-down view, lanes and traces")
     ax.legend(fontsize=8, loc="upper right")
-    _save(fig, path)
+    _save(fig, path, "impacts marked: " + "; ".join(marked))
+
+
+def _mark_impact(ax, marked: list[str], x: float, y: float, kind: str, a: str,
+                 b: str | None, t: float) -> None:
+    """One impact of a SUMO run, between ``a`` and ``b`` (None: a state given) at t: the
+    injected one a cross, a later one a ring; ``marked`` gets its line."""
+    label = "injected impact" if kind == "primary" else "secondary impact"
+    if label in ax.get_legend_handles_labels()[1]:
+        label = None
+    if kind == "primary":
+        ax.plot(x, y, "kx", ms=8, label=label)
+    else:
+        ax.plot(x, y, "o", mfc="none", mec="k", ms=9, label=label)
+    ax.annotate(f"{a}–{b} {t:.2f} s" if b else f"{a} {t:.2f} s", (x, y),
+                textcoords="offset points", xytext=(4, -12), fontsize=7)
+    marked.append(f"{kind} {a} {b or '-'} {t:.3f} s")
 
 
 def plot_optimal(optimum: dict[str, np.ndarray], controller: dict[str, np.ndarray],

@@ -51,7 +51,7 @@ while "ego" not in libsumo.simulation.getArrivedIDList():
     libsumo.simulationStep()
 before = recovery.metrics()
 label = libsumo.simulation.getTime() - libsumo.simulation.getDeltaT()
-recovery.run.observe(label, set())  # as a recovery still listening (a wreck held) does
+recovery.run.observe(label)  # as a recovery still listening (a wreck held) does
 after = recovery.metrics()
 recovery.close()
 libsumo.close()

@@ -68,15 +68,18 @@ class Neighbourhood:
     max_decel_mps2: float = 0.0
 
     def observe(self, label: float, ego: tuple[float, float, float, float, float],
-                neighbours: dict, sumo_contacts: set[str]) -> None:
-        """One step: ego = (x, y, ψ, length, width) of its CG; neighbours as SUMO reports them."""
+                neighbours: dict) -> None:
+        """One step: ego = (x, y, ψ, length, width) of its CG; neighbours as SUMO reports them.
+        The contacts are postcrash's, of the rectangles: SUMO's own collision warnings
+        (lane-based: a car off its lane touches the one it is beside) stay in its
+        collisions.xml."""
         others = []
         for vid, v in neighbours.items():
             self.max_decel_mps2 = max(self.max_decel_mps2, -v[tc.VAR_ACCELERATION])
             length = v[tc.VAR_LENGTH]
             x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
             others.append((vid, x, y, psi, length, v[tc.VAR_WIDTH]))
-        self.contacts.observe(label, ego, others, sumo_contacts)
+        self.contacts.observe(label, ego, others)
 
 
 class EgoRun:
@@ -163,7 +166,7 @@ class EgoRun:
         return from_sumo(*self.sim.vehicle.getPosition(self.vid),
                          self.sim.vehicle.getAngle(self.vid), self.cg_to_front)
 
-    def observe(self, label: float, sumo_contacts: set[str]) -> None:
+    def observe(self, label: float) -> None:
         """After a SUMO step: the traffic around the ego, and whether it is still on the road."""
         if not self.present or not self.active:
             return
@@ -177,7 +180,7 @@ class EgoRun:
         neighbours.pop(self.vid, None)
         self.neighbours = neighbours
         self.neighbourhood.observe(label, (*self.ego_pose(), self.length, self.width),
-                                   neighbours, sumo_contacts)
+                                   neighbours)
         if self.driving:
             st = self.takeover.state
             if self._past_a_dead_end(st.x, st.y):
@@ -459,7 +462,7 @@ class Recovery(StepListener):
                 self._strike(label)
         else:
             for run in self._runs():
-                run.observe(label, _sumo_contacts(self.sim, run.vid))
+                run.observe(label)
         self._drive(label)
         if self.finished and not any(run.driving for run in self._runs()):
             if self.end_time is None:
@@ -752,17 +755,6 @@ def _cg_to_front(scenario: Scenario, length: float) -> float:
 def _label(sim, dt: float) -> float:
     """The time SUMO's outputs give the state now reported, on the grid of steps."""
     return round(round((sim.simulation.getTime() - dt) / dt) * dt, 9)
-
-
-def _sumo_contacts(sim, vid: str) -> set[str]:
-    """SUMO's own collisions this step: the vehicle's partners."""
-    partners: set[str] = set()
-    for c in sim.simulation.getCollisions():
-        if c.collider == vid:
-            partners.add(c.victim)
-        if c.victim == vid:
-            partners.add(c.collider)
-    return partners
 
 
 def _route_vehicles(route_files: list[str]) -> dict[str, str]:
