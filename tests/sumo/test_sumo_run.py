@@ -42,8 +42,9 @@ def impact_and_baseline(request, tmp_path_factory):
     ra = run_cli("run", scenario, "-o", a)
     rb = run_cli("run", scenario, "-o", b, "--set", "collision.enabled=false")
     rc = run_cli("run", scenario, "-o", c, "--set", "contacts.enabled=false")
-    for r in (ra, rb, rc):
+    for r, folder in ((ra, a), (rb, b), (rc, c)):
         assert r.returncode == 0, r.stderr
+        (tmp / f"{folder.name}.stderr").write_text(r.stderr)
     return load_scenario(scenario), a, b, c
 
 
@@ -80,6 +81,44 @@ def test_the_ego_is_pushed_off_and_recovers_without_contacts(impact_and_baseline
     assert metrics["max_neighbour_decel_mps2"] > 0.0
     for name in ("fcd.parquet", "collisions.xml", "ssm.xml", "run.png", "scenario.json"):
         assert (c / name).exists(), name
+
+
+def marked(folder) -> list[str]:
+    """The impacts run.png marks, as its PNG Description lists them."""
+    from PIL import Image
+
+    text = Image.open(folder / "run.png").text["Description"]
+    assert text.startswith("impacts marked: ")
+    return [m for m in text.removeprefix("impacts marked: ").split("; ") if m]
+
+
+def test_the_plot_marks_postcrash_s_impacts_and_sumo_s_stay_in_its_files(impact_and_baseline):
+    """One count: run.png marks the injected impact and collisions.parquet's rows, never SUMO's
+    lane-based collision warnings (sumo_case1: 1 row, car_l.61 at 140.112 s; SUMO warned of
+    car_l.61 at 140.3 s and car_r.41 at 141.2 s, which run.png marked); SUMO's messages go to
+    sumo.log, not the console; its outputs name the run's files, not the temporary folder."""
+    scenario, a, _, c = impact_and_baseline
+    metrics = json.loads((a / "metrics.json").read_text())
+    rows = pq.read_table(a / "collisions.parquet").to_pylist()
+    t0 = scenario.collisions()[0].time
+    assert marked(a) == [f"primary ego - {t0:.3f} s"] + [
+        f"{r['impact']} {r['vehicle_a']} {r['vehicle_b']} {r['time_s']:.3f} s" for r in rows]
+    assert len(rows) == metrics["impacts"]
+    # Without contacts resolved, the contacts the record counts.
+    mc = json.loads((c / "metrics.json").read_text())
+    assert marked(c) == [f"primary ego - {t0:.3f} s"] + [
+        f"secondary ego {e['vehicle']} {e['time_s']:.3f} s"
+        for e in mc["secondary_collision_events"]]
+    assert len(marked(c)) == 1 + mc["secondary_collisions"]
+    sumo_own = (a / "collisions.xml").read_text().count("<collision ")
+    assert sumo_own >= 1
+    for folder in (a, c):
+        stderr = (folder.parent / f"{folder.name}.stderr").read_text()
+        assert "Warning" not in stderr and "collision with vehicle" not in stderr, stderr
+        for name in ("collisions.xml", "ssm.xml", "sumo.log", "metrics.json", "scenario.json"):
+            assert ".partial-" not in (folder / name).read_text(), name
+    assert "collision with vehicle" in (a / "sumo.log").read_text()
+    assert '<fcd-output value="fcd.parquet"/>' in (a / "collisions.xml").read_text()
 
 
 def test_traffic_is_the_same_until_the_impact_and_reacts_after(impact_and_baseline):

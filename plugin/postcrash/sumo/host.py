@@ -88,6 +88,11 @@ def command(scenario: Scenario, folder: Path, watched: list[str],
         "--device.ssm.range", repr(s.ssm_range),
         "--device.ssm.file", str(folder / "ssm.xml"),
         "--log", str(folder / "sumo.log"),
+        # SUMO's warnings (its lane-based collision warnings for the vehicles postcrash
+        # drives among them: not postcrash's contacts) into the log only, not the console
+        # nor a batch's progress bar; the error log, the log's own file, takes them.
+        "--no-warnings", "true",
+        "--error-log", str(folder / "sumo.log"),
         "--no-step-log", "true",
         "--duration-log.disable", "true",
     ]
@@ -104,6 +109,29 @@ def command(scenario: Scenario, folder: Path, watched: list[str],
     if s.args:
         notes.append("postcrash: sumo.args: " + " ".join(s.args))
     return cmd, notes
+
+
+# SUMO heads each XML output with its options, the run folder's files among them.
+_HEADER_END = b"-->"
+_HEADER_BYTES = 1 << 16
+
+
+def name_outputs_in(folder: Path) -> None:
+    """After SUMO closes: its outputs' headers name the run's files by their names in the
+    run folder, not by the temporary folder the run was written in."""
+    prefix = f"{folder}{os.sep}".encode()
+    for path in sorted(folder.glob("*.xml")):
+        with open(path, "rb") as f:
+            head = f.read(_HEADER_BYTES)
+            end = head.find(_HEADER_END)
+            if end < 0 or prefix not in head[:end]:
+                continue
+            tmp = path.with_name(f".{path.name}.tmp")
+            with open(tmp, "wb") as out:
+                out.write(head[:end].replace(prefix, b""))
+                out.write(head[end:])
+                shutil.copyfileobj(f, out)
+        os.replace(tmp, path)
 
 
 def start(scenario: Scenario, folder: Path, watched: list[str], source: str) -> ModuleType:

@@ -32,6 +32,7 @@ def run_sumo(scenario: Scenario, folder: Path, source: str) -> list[Recovery]:
         for recovery in recoveries:
             recovery.close()
         sim.close()
+    host.name_outputs_in(folder)
     for recovery in recoveries:
         if not recovery.started:
             # The simulation ended before its impact: there was no vehicle to strike.
