@@ -142,6 +142,22 @@ def test_a_terminal_line_a_group():
     assert group_lines(summary(results())) == []
 
 
+def test_single_run_points_are_pooled_over_the_key_of_most_values():
+    """A SUMO batch of a run a seed and density: a line a density, not a line a run."""
+    table = results(runs_a_point=1)  # 2 kinds x 3 presets, a run each
+    result = summary(table, GRID)
+    assert result["pooled"]["over"] == "vehicle.preset"
+    lines = group_lines(result)
+    assert lines[0] == "single runs, pooled over vehicle.preset:"
+    assert len(lines) == 1 + len(KINDS)
+    for kind, group in zip(KINDS, result["pooled"]["groups"], strict=True):
+        assert group["point"] == {"control.kind": kind}
+        assert_statistics(group, [r for r in table.to_pylist() if r["control.kind"] == kind])
+    assert len(result["groups"]) == 6  # summary.json keeps every point
+    one_kind = table.filter(pc.equal(table["control.kind"], "none"))
+    assert group_lines(summary(one_kind, {"vehicle.preset": PRESETS})) == []  # one key, a run
+
+
 def test_the_peak_deviation_within_half_a_lane_a_lane_and_the_road():
     """Shares of the finished runs (DESIGN §4): the model backend's 3.5 m lane and its road,
     1.5 lanes either side; a host's lane width and its road's edge where the runs give them."""

@@ -201,13 +201,27 @@ def summary(table: pa.Table, grid: Grid | None = None) -> dict:
             if edges is not None:
                 group["by_delta_v"] = _by_delta_v(here, edges)
             result["groups"].append(group)
+        if all(g["runs"] <= 1 for g in result["groups"]) and len(grid) > 1:
+            # A grid point a run (a seed a point, say): the terminal reads them pooled over
+            # the key of most values; summary.json keeps every point.
+            over = max(grid, key=lambda k: len(grid[k]))
+            rest = {k: v for k, v in grid.items() if k != over}
+            result["pooled"] = {"over": over, "groups": [
+                {"point": point, **_statistics(table.filter(_at(table, point)))}
+                for point in grid_points(rest)]}
     return result
 
 
 def group_lines(result: dict) -> list[str]:
-    """One line a grid point of a summary, for a terminal."""
-    lines = []
-    for group in result.get("groups", []):
+    """One line a grid point of a summary, for a terminal; where every point is a single run,
+    one line a point of the other keys, pooled over the key of most values."""
+    lines, groups = [], result.get("groups", [])
+    if "pooled" in result:
+        lines.append(f"single runs, pooled over {result['pooled']['over']}:")
+        groups = result["pooled"]["groups"]
+    elif groups and all(g["runs"] <= 1 for g in groups):
+        return lines  # one key, a run a value: the total line says it all
+    for group in groups:
         done, p50 = group["finished"], group["time_to_recovery_s"]["p50"]
         text = f"{point_label(group['point'])}: recovered " + (
             f"{percent(group['recovered'], done)} % ({group['recovered']} of {done})" if done
