@@ -38,6 +38,7 @@ MERGE_S = 0.5
 # An impact's crash pulse: its delta-V and injury risk are those of the impulses this soon
 # after its first (a car pushed on in a sustained contact is not in a crash pulse any more).
 PULSE_S = 0.2
+STANDARD_G = 9.80665  # m/s², for an acceleration in g
 # What becomes of a vehicle postcrash drove, at the end of its recovery (DESIGN §3.9).
 OUTCOME_HANDED_BACK = "handed_back"  # drivable: the host drives it again
 OUTCOME_STOPPED = "stopped_on_road"  # a wreck, held where it came to rest, on the road
@@ -449,6 +450,10 @@ def impacts_summary(scene: Scene, ego: str) -> dict[str, object]:
             if vid not in risk or dv > risk[vid][0]:
                 risk[vid] = (dv, r[f"{name}_mais3_risk"])
     involved = set(risk) | {ego}
+    # The impulses' own pulse, apart from the tyres' forces: the struck vehicle's largest
+    # delta-V from a contact, as a mean acceleration over the crash pulse it is summed over.
+    ego_dv = max((r[f"{n}_delta_v_mps"] for r in scene.records for n in ("a", "b")
+                  if r[f"vehicle_{n}"] == ego), default=None)
     return {
         "impacts": len(scene.records),
         "secondary_impacts": sum(r["impact"] == "secondary" for r in scene.records),
@@ -459,6 +464,7 @@ def impacts_summary(scene: Scene, ego: str) -> dict[str, object]:
             (max(r["a_delta_v_mps"], r["b_delta_v_mps"]) for r in scene.records
              if r["impact"] == "secondary"), default=None),
         "expected_mais3_occupants": sum(p for _, p in risk.values()),
+        "peak_impact_accel_g": None if ego_dv is None else ego_dv / (PULSE_S * STANDARD_G),
         "max_penetration_m": max(scene.max_depth_m, default=0.0),
         "collisions": [{k: r[k] for k in _BRIEF} for r in scene.records],
     }

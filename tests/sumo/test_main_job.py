@@ -64,6 +64,10 @@ def test_the_printed_counts_are_the_records_and_the_plot(main_job):
         plotted = comparison[kind]["plotted_impacts"]
         assert plotted == [{k: x[k] for k in ("time_s", "vehicle_a", "vehicle_b")}
                            for x in later]
+        # The impulses' pulse on its own (the tyres' lateral acceleration is apart from it).
+        ego_dv = max(x[f"{n}_delta_v_mps"] for x in rows for n in "ab"
+                     if x[f"vehicle_{n}"] == "ego")
+        assert metrics["peak_impact_accel_g"] == pytest.approx(ego_dv / (0.2 * 9.80665))
         for x in later:  # each one named in the line, with its time
             other = x["vehicle_b"] if x["vehicle_a"] == "ego" else x["vehicle_a"]
             assert f"with {other} at {x['time_s']:.2f} s" in line

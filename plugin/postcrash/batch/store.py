@@ -51,6 +51,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "max_delta_v_mps": pa.float64(),
     "secondary_max_delta_v_mps": pa.float64(),
     "expected_mais3_occupants": pa.float64(),
+    "peak_impact_accel_g": pa.float64(),
     "max_penetration_m": pa.float64(),
     "outcome": pa.string(),
     "collisions_json": pa.string(),  # the run's collisions.parquet rows, as a JSON list
