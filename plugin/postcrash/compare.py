@@ -73,8 +73,9 @@ def plot_comparison(results: Mapping[str, RunResult], title: str,
     if longest is not None:
         px, py = _path_line(longest)
         ax_xy.plot(px, py, color="0.4", lw=0.8, ls=":", label="reference path")
-    for (kind, result), colour in zip(results.items(), colours, strict=False):
+    for i, ((kind, result), colour) in enumerate(zip(results.items(), colours, strict=False)):
         tr, m = result.trajectory, result.metrics
+        size = 14 - 4 * min(i, 2)  # the first run's marks larger, so none hides another's
         if tr is None:
             continue
         verdict = {True: "recovered", False: "not recovered", None: "unknown"}[m["recovered"]]
@@ -82,22 +83,22 @@ def plot_comparison(results: Mapping[str, RunResult], title: str,
                  f"{m['status']}")
         ax_t.plot(tr["t"], tr["lateral_error"], color=colour, label=label)
         ax_xy.plot(tr["x"], tr["y"], color=colour, label=kind)
-        ax_t.plot(tr["t"][0], tr["lateral_error"][0], "*", ms=14, color=colour)
-        ax_xy.plot(tr["x"][0], tr["y"][0], "*", ms=14, color=colour)
+        ax_t.plot(tr["t"][0], tr["lateral_error"][0], "*", ms=size + 4, color=colour)
+        ax_xy.plot(tr["x"][0], tr["y"][0], "*", ms=size + 4, color=colour)
         vehicle = m.get("vehicle", "ego")
         t0 = m.get("impact_time_s") or 0.0
         for row in result.collisions or []:
             if row["impact"] == "primary":
                 continue
             marked[kind].append({k: row[k] for k in ("time_s", "vehicle_a", "vehicle_b")})
-            ax_xy.plot(row["contact_x"], row["contact_y"], "X", ms=10, color=colour,
+            ax_xy.plot(row["contact_x"], row["contact_y"], "X", ms=size, color=colour,
                        markeredgecolor="k")
             if vehicle not in (row["vehicle_a"], row["vehicle_b"]):
                 continue
             t = row["time_s"] - t0
             e = float(np.interp(t, tr["t"], tr["lateral_error"]))
             other = row["vehicle_b"] if row["vehicle_a"] == vehicle else row["vehicle_a"]
-            ax_t.plot(t, e, "X", ms=10, color=colour, markeredgecolor="k")
+            ax_t.plot(t, e, "X", ms=size, color=colour, markeredgecolor="k")
             ax_t.annotate(other, (t, e), xytext=(6, 6), textcoords="offset points", fontsize=8)
     ax_t.plot([], [], "k*", ms=10, ls="none", label="the injected impact")
     ax_t.plot([], [], "X", ms=9, color="w", markeredgecolor="k", ls="none",

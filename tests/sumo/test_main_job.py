@@ -81,3 +81,6 @@ def test_the_docs_figures_numbers_are_this_run_s(main_job):
     for kind, numbers in recorded["sumo_case1_compare"].items():
         metrics = json.loads((folder / kind / "metrics.json").read_text())
         assert numbers == {k: metrics[k] for k in numbers}, kind
+    # The single run of docs/sumo.md's figure is the heuristic's run of the main job.
+    heuristic = json.loads((folder / "heuristic" / "metrics.json").read_text())
+    assert recorded["sumo_case1"] == {k: heuristic[k] for k in recorded["sumo_case1"]}
