@@ -14,7 +14,8 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 from postcrash.control import layout as L
 from postcrash.control.kernel import inputs, update
@@ -61,12 +62,12 @@ _C2, _C4, _C6, _C8 = -0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0
 _SMALL_TURN = 1e-2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _flush(v):
     return 0.0 if abs(v) < _FLUSH_BELOW else v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _turned(sin_psi, cos_psi, a):
     """sin and cos of ψ + a from those of ψ.
 
@@ -82,17 +83,33 @@ def _turned(sin_psi, cos_psi, a):
     return sin_psi * ca + cos_psi * sa, cos_psi * ca - sin_psi * sa
 
 
-@njit(cache=True, inline="always")
 def _stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
     """Derivative of the six states at one RK4 stage; the kinematic model's vy, wz are algebraic.
-    With ``brakes`` (a compile-time constant) the wheel brakes b act too (DESIGN §3.10)."""
-    if kin:
-        if brakes:
-            dvx, vy, wz = braked_kinematic(model, vx, d, f, b, p)
-        else:
-            dvx, vy, wz = low_speed(model, vx, d, f, p)
-        dvy, dwz = 0.0, 0.0
-    elif brakes and (b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0 or b[3] != 0.0):
+    With ``brakes`` the wheel brakes b act too (DESIGN §3.10). ``kin`` and ``brakes`` are
+    compile-time constants: a stage compiles its own model alone (``_stage_for``)."""
+    raise TypeError("integrate._stage is compiled code: call it from a kernel")
+
+
+def _kinematic_stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
+    dvx, vy, wz = low_speed(model, vx, d, f, p)
+    dx, dy, dpsi = planar(vx, vy, wz, sin_psi, cos_psi)
+    return dvx, 0.0, 0.0, dx, dy, dpsi
+
+
+def _braked_kinematic_stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
+    dvx, vy, wz = braked_kinematic(model, vx, d, f, b, p)
+    dx, dy, dpsi = planar(vx, vy, wz, sin_psi, cos_psi)
+    return dvx, 0.0, 0.0, dx, dy, dpsi
+
+
+def _dynamic_stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
+    dvx, dvy, dwz = dynamic(model, vx, vy, wz, d, f, p)
+    dx, dy, dpsi = planar(vx, vy, wz, sin_psi, cos_psi)
+    return dvx, dvy, dwz, dx, dy, dpsi
+
+
+def _braked_stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
+    if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0 or b[3] != 0.0:
         dvx, dvy, dwz = braked(model, vx, vy, wz, d, f, b, p)
     else:
         # No wheel braked (ESC idle, most of a run): the model without the brakes' terms, the
@@ -102,7 +119,18 @@ def _stage(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
     return dvx, dvy, dwz, dx, dy, dpsi
 
 
-@njit(cache=True, inline="always")
+_STAGES = {(True, False): _kinematic_stage, (True, True): _braked_kinematic_stage,
+           (False, False): _dynamic_stage, (False, True): _braked_stage}
+
+
+@overload(_stage, prefer_literal=True, jit_options={"forceinline": True})
+def _stage_for(kin, model, brakes, vx, vy, wz, sin_psi, cos_psi, d, f, b, p):
+    if isinstance(kin, types.BooleanLiteral) and isinstance(brakes, types.BooleanLiteral):
+        return _STAGES[kin.literal_value, brakes.literal_value]
+    return None
+
+
+@njit(cache=True, forceinline=True)
 def _rk4(kin, model, brakes, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half, d_end, f_end,
          b, floor):
     """One classic RK4 step of length h, with the inputs at its start, middle and end (the
@@ -140,14 +168,14 @@ def _rk4(kin, model, brakes, vx, vy, wz, x, y, psi, h, p, d0, f0, d_half, f_half
     return nvx, nvy, nwz, nx, ny, npsi, inside
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _actuate(d, f, p):
     """The steering and force the vehicle's actuators give for a command: within its limits."""
     d = min(max(d, -p[MAX_STEER]), p[MAX_STEER])
     return d, min(max(f, -p[MAX_BRAKE]), p[MAX_FORCE])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _ramp(d0, d_end, h, p):
     """(steering at the step's middle, at its end) from d0 toward the command d_end at no more
     than the steering rate limit: the steering angle is then a state, a ramp each step."""
@@ -156,16 +184,35 @@ def _ramp(d0, d_end, h, p):
     return 0.5 * (d0 + d1), d1
 
 
+def _tyres(model, brakes, vx, vy, wz, d, f, b, p):
+    """(the tyres' use, whether an axle slides, the lateral acceleration) of the dynamic model,
+    with the wheel brakes b where ``brakes`` (a compile-time constant: each compiles alone)."""
+    raise TypeError("integrate._tyres is compiled code: call it from a kernel")
+
+
+def _plain_tyres(model, brakes, vx, vy, wz, d, f, b, p):
+    use, sliding = tyre_use(model, vx, vy, wz, d, f, p)
+    return use, sliding, dynamic(model, vx, vy, wz, d, f, p)[1] + vx * wz
+
+
+def _braked_tyres(model, brakes, vx, vy, wz, d, f, b, p):
+    use, sliding = braked_use(model, vx, vy, wz, d, f, b, p)
+    return use, sliding, braked(model, vx, vy, wz, d, f, b, p)[1] + vx * wz
+
+
+@overload(_tyres, prefer_literal=True, jit_options={"forceinline": True})
+def _tyres_for(model, brakes, vx, vy, wz, d, f, b, p):
+    if isinstance(brakes, types.BooleanLiteral):
+        return _braked_tyres if brakes.literal_value else _plain_tyres
+    return None
+
+
 @njit(cache=True, forceinline=True)
 def _log_row(out, row, t, model, brakes, vx, vy, wz, x, y, psi, d, f, b, p, kin):
     if kin:
         use, sliding, ay = 0.0, False, vx * wz  # the kinematic model's tyres do not slip
-    elif brakes:
-        use, sliding = braked_use(model, vx, vy, wz, d, f, b, p)
-        ay = braked(model, vx, vy, wz, d, f, b, p)[1] + vx * wz
     else:
-        use, sliding = tyre_use(model, vx, vy, wz, d, f, p)
-        ay = dynamic(model, vx, vy, wz, d, f, p)[1] + vx * wz
+        use, sliding, ay = _tyres(model, brakes, vx, vy, wz, d, f, b, p)
     out[row, AY] = ay
     out[row, TYRE_USE] = use
     out[row, SLIDING] = 1.0 if sliding else 0.0
