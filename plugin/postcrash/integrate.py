@@ -18,7 +18,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from postcrash.control import layout as L
-from postcrash.control.kernel import inputs, update
+from postcrash.control.kernel import inputs, update, uses_feedforward
 from postcrash.control.layout import B_FL, B_FR, B_RL, B_RR, D_ACT, NEXT_K
 from postcrash.models import (
     MODEL_IDS,
@@ -242,7 +242,7 @@ def _params(a):
 
 
 @njit(cache=True)
-def _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_speed,
+def _advance(model, kind, brakes, feedforward, state, k0, n, h, params, c, cs, path, min_speed,
              steps_per_log, out, row):
     """Advance ``state`` (vx, vy, wz, x, y, ψ; updated in place) by n RK4 steps from global
     step k0, logging into ``out[row:]`` after every step whose end is a multiple of
@@ -269,7 +269,7 @@ def _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_spee
                or p[MAX_STEER_RATE] < math.inf)
     rate_limited = p[MAX_STEER_RATE] < math.inf
     if k0 >= cs[NEXT_K]:
-        update(kind, k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
+        update(kind, feedforward, k0, h, c, cs, vx, vy, wz, x, y, psi, p, path)
     d, f = inputs(k0 * h, c, cs)
     b = _brakes(brakes, cs)
     if limited:
@@ -313,7 +313,7 @@ def _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_spee
         x, y, psi = _flush(nx), _flush(ny), _flush(npsi)
         if k + 1 >= cs[NEXT_K]:
             # An update at the step's end, from the state there: the log shows its inputs.
-            update(kind, k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
+            update(kind, feedforward, k + 1, h, c, cs, vx, vy, wz, x, y, psi, p, path)
             command, f_end = inputs((k + 1) * h, c, cs)
             b = _brakes(brakes, cs)
             if limited:
@@ -333,14 +333,15 @@ def _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_spee
 
 
 @njit(cache=True)
-def _first_row(model, kind, brakes, state, k, h, params, c, cs, path, min_speed, out, row):
+def _first_row(model, kind, brakes, feedforward, state, k, h, params, c, cs, path, min_speed,
+               out, row):
     """Write the log row of ``state`` at global step k (t = k·h), after the controller's update
     if one falls on k (the start of a run). A rate-limited steering starts at 0, as the car
     drove straight before the impact."""
     p = _params(params)
     if k >= cs[NEXT_K]:
-        update(kind, k, h, c, cs, state[0], state[1], state[2], state[3], state[4], state[5], p,
-               path)
+        update(kind, feedforward, k, h, c, cs, state[0], state[1], state[2], state[3], state[4],
+               state[5], p, path)
     d, f = inputs(k * h, c, cs)
     d, f = _actuate(d, f, p)
     if p[MAX_STEER_RATE] < math.inf:
@@ -351,9 +352,9 @@ def _first_row(model, kind, brakes, state, k, h, params, c, cs, path, min_speed,
 
 
 class Kernel(NamedTuple):
-    """The kernels of one model and one control kind, with or without wheel brakes, compiled
-    for them alone (their signatures: those of the module's functions of the same names, less
-    model and kind)."""
+    """The kernels of one model and one control kind, with or without wheel brakes and the
+    heuristic's feedforward, compiled for them alone (their signatures: those of the module's
+    functions of the same names, less model and kind)."""
 
     run_steps: Callable
     log_state: Callable
@@ -361,45 +362,51 @@ class Kernel(NamedTuple):
 
 
 @functools.cache
-def kernel(model: int, kind: int, brakes: bool = False) -> Kernel:
+def kernel(model: int, kind: int, brakes: bool = False, feedforward: bool = False) -> Kernel:
     """The kernels of kernel model number ``model`` (``models.model_id``) under control kind
-    ``kind`` (``control.layout.KIND_IDS``), with the wheel brakes (DESIGN §3.10) or without.
+    ``kind`` (``control.layout.KIND_IDS``), with the wheel brakes (DESIGN §3.10) or without,
+    with the heuristic's feedforward (``control.kernel.uses_feedforward``) or without.
 
-    All three are compile-time constants of these functions: a run compiles its model's
+    All four are compile-time constants of these functions: a run compiles its model's
     equations, its tyres and its controller, not every combination, and each function compiles
     on its first call (numba caches each). The numbers are the same whatever compiles them, so
     a run is the same bit for bit as the kernels that take model and kind at run time; without
-    wheel brakes no brake term is compiled in at all.
+    wheel brakes no brake term is compiled in at all, without the feedforward no projection on
+    the path (``scripts/bench_compile.py`` times a cold run's compile).
     """
-    model, kind, brakes = int(model), int(kind), bool(brakes)
+    model, kind = int(model), int(kind)
+    brakes, feedforward = bool(brakes), bool(feedforward)
     if model not in _MODEL_NUMBERS or kind not in L.KIND_IDS.values():
         raise ValueError(f"no kernel for model {model} and control kind {kind}")
+    if feedforward and kind != L.HEURISTIC:
+        raise ValueError(f"control kind {kind} has no feedforward")
 
     @njit(cache=True)
     def run_steps(state, k0, n, h, params, c, cs, path, min_speed, steps_per_log, out, row):
-        return _advance(model, kind, brakes, state, k0, n, h, params, c, cs, path, min_speed,
-                        steps_per_log, out, row)
+        return _advance(model, kind, brakes, feedforward, state, k0, n, h, params, c, cs, path,
+                        min_speed, steps_per_log, out, row)
 
     @njit(cache=True)
     def log_state(state, k, h, params, c, cs, path, min_speed, out, row):
-        _first_row(model, kind, brakes, state, k, h, params, c, cs, path, min_speed, out, row)
+        _first_row(model, kind, brakes, feedforward, state, k, h, params, c, cs, path, min_speed,
+                   out, row)
 
     @njit(cache=True, parallel=True, nogil=True)
     def batch(states, n, h, params, controls, cstates, path, min_speed, steps_per_log, out,
               first_kinematic, diverged):
         for r in prange(states.shape[0]):
-            _first_row(model, kind, brakes, states[r], 0, h, params[r], controls[r], cstates[r],
-                       path, min_speed[r], out[r], 0)
+            _first_row(model, kind, brakes, feedforward, states[r], 0, h, params[r], controls[r],
+                       cstates[r], path, min_speed[r], out[r], 0)
             _, first_kinematic[r], diverged[r] = _advance(
-                model, kind, brakes, states[r], 0, n, h, params[r], controls[r], cstates[r],
-                path, min_speed[r], steps_per_log, out[r], 1)
+                model, kind, brakes, feedforward, states[r], 0, n, h, params[r], controls[r],
+                cstates[r], path, min_speed[r], steps_per_log, out[r], 1)
 
     return Kernel(run_steps, log_state, batch)
 
 
 def _kernel_of(model, c) -> Kernel:
     """The kernels of a run of kernel model ``model`` under the control record ``c``."""
-    return kernel(model, int(c[L.KIND]), c[L.WHEEL_BRAKES] != 0.0)
+    return kernel(model, int(c[L.KIND]), c[L.WHEEL_BRAKES] != 0.0, uses_feedforward(c))
 
 
 def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_log, out, row):
@@ -426,21 +433,26 @@ def integrate_batch(states, n, h, models, params, controls, cstates, path, min_s
     states (N, 6) and cstates (N, N_CSTATE) are advanced in place; out (N, n // steps_per_log
     + 1, N_LOG) receives each run's log from t = 0; first_kinematic (N,) the first step taken
     kinematically, or -1; diverged (N,) the step that diverged, or -1 (the log ends before it).
-    Runs of one model, control kind and wheel braking go through that kernel together.
+    Runs of one model, control kind, wheel braking and feedforward go through that kernel
+    together.
     """
     kinds = controls[:, L.KIND].astype(np.int64)
     brakes = (controls[:, L.WHEEL_BRAKES] != 0.0).astype(np.int64)
-    keys = np.unique(np.stack([np.asarray(models, np.int64), kinds, brakes]), axis=1).T
+    forward = ((kinds == L.HEURISTIC) & (controls[:, L.FEEDFORWARD] != 0.0)).astype(np.int64)
+    keys = np.unique(np.stack([np.asarray(models, np.int64), kinds, brakes, forward]),
+                     axis=1).T
     if len(keys) == 1:
         kernel(*keys[0]).batch(states, n, h, params, controls, cstates, path, min_speed,
                                steps_per_log, out, first_kinematic, diverged)
         return
-    for model, kind, braking in keys:
-        rows = np.flatnonzero((models == model) & (kinds == kind) & (brakes == braking))
+    for model, kind, braking, ahead in keys:
+        rows = np.flatnonzero((models == model) & (kinds == kind) & (brakes == braking)
+                              & (forward == ahead))
         s, cs, o = states[rows], cstates[rows], out[rows]
         fk, dv = first_kinematic[rows], diverged[rows]
-        kernel(model, kind, braking).batch(s, n, h, params[rows], controls[rows], cs, path,
-                                           min_speed[rows], steps_per_log, o, fk, dv)
+        kernel(model, kind, braking, ahead).batch(s, n, h, params[rows], controls[rows], cs,
+                                                  path, min_speed[rows], steps_per_log, o, fk,
+                                                  dv)
         states[rows], cstates[rows], out[rows] = s, cs, o
         first_kinematic[rows], diverged[rows] = fk, dv
 

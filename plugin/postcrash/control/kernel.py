@@ -1,9 +1,10 @@
 """The compiled seam between the RK4 kernel and the control kinds: the inputs at any time
 from a run's control record and state, and the update of a kind at its rate.
 
-``update`` takes the kind as its first argument: a kind known when the kernel is compiled (a
-literal: ``integrate.kernel`` passes its own) compiles that kind's update alone; a kind read at
-run time compiles them all and picks one each call.
+``update`` takes the kind and whether the record adds the heuristic's feedforward as its first
+arguments: known when the kernel is compiled (literals: ``integrate.kernel`` passes its own),
+they compile that update alone (a law on a straight path compiles no path projection); read at
+run time, all are compiled and one is picked each call.
 """
 
 from __future__ import annotations
@@ -47,23 +48,26 @@ def _feedforward(c, cs, vx, x, y, p, path):
     cs[L.D_FF] = heuristic.steady_state_steer(kappa, vx, p)
 
 
-def _feedback_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+def _feedback_update(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     feedback.update(c, cs, k * h, h, vx, vy, wz, x, y, psi, p, path)
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
 
 
-def _brake_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+def _brake_update(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     brake.update(c, cs, vx, wz, p)
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
 
 
-def _law_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
-    if kind == L.HEURISTIC and c[L.FEEDFORWARD] != 0.0:
-        _feedforward(c, cs, vx, x, y, p, path)
+def _feedforward_update(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    _feedforward(c, cs, vx, x, y, p, path)
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
 
 
-def _any_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+def _law_update(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
+
+
+def _any_update(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     if kind == L.FEEDBACK:
         feedback.update(c, cs, k * h, h, vx, vy, wz, x, y, psi, p, path)
     elif kind == L.BRAKE:
@@ -73,17 +77,26 @@ def _any_update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
     cs[L.NEXT_K] = k + c[L.UPDATE_STEPS]
 
 
-def update(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
-    """The kind's update at global sub-step k, from the state at its start."""
+def update(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    """The kind's update at global sub-step k, from the state at its start; ``feedforward``:
+    the record's (``uses_feedforward``), the heuristic's steering for the path's curvature."""
     raise TypeError("control.kernel.update is compiled code: call it from a kernel")
+
+
+def uses_feedforward(c) -> bool:
+    """Whether the control record ``c`` adds the feedforward steering at its updates (a
+    heuristic law on a curved path)."""
+    return int(c[L.KIND]) == L.HEURISTIC and c[L.FEEDFORWARD] != 0.0
 
 
 _UPDATES = {L.NONE: _law_update, L.HEURISTIC: _law_update, L.EXTERNAL: _law_update,
             L.FEEDBACK: _feedback_update, L.BRAKE: _brake_update}
 
 
-def _update_for(kind, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
-    if isinstance(kind, types.IntegerLiteral):
+def _update_for(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):
+    if isinstance(kind, types.IntegerLiteral) and isinstance(feedforward, types.BooleanLiteral):
+        if feedforward.literal_value:
+            return _feedforward_update
         return _UPDATES[kind.literal_value]
     return _any_update
 
