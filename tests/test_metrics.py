@@ -3,7 +3,14 @@ import math
 import numpy as np
 import pytest
 
-from postcrash.metrics import Thresholds, as_record, recovery_metrics, time_to_recovery
+from postcrash.metrics import (
+    Thresholds,
+    as_record,
+    plain,
+    recovery_metrics,
+    time_to_recovery,
+    verdict,
+)
 
 DEFAULT = Thresholds()
 T = np.arange(1001) / 100.0  # 0 .. 10 s every 10 ms; T[300] == 3.0 exactly
@@ -216,3 +223,48 @@ def test_as_record_turns_nan_into_none():
     assert as_record({"a": np.float64("nan"), "b": np.int64(3), "c": np.bool_(False)}) == {
         "a": None, "b": 3, "c": False}
     assert type(as_record({"b": np.int64(3)})["b"]) is int
+
+
+def test_held_s_is_how_long_the_thresholds_hold_at_the_end():
+    assert metrics_of(full_run(T))["held_s"] == pytest.approx(7.0)
+    tr = full_run(T)
+    tr["lateral_error"][-1] = 3.0
+    assert metrics_of(tr)["held_s"] == 0.0
+    tr = full_run(T)
+    tr["lateral_error"][899] = 3.0  # out at 8.99 s, inside for the last 1.00 s
+    m = metrics_of(tr)
+    assert not m["recovered"] and m["held_s"] == pytest.approx(1.0)
+
+
+FINAL_INSIDE = (0.1, 0.001, 0.0)
+
+
+def test_verdict_recovered_is_true_without_a_reason():
+    assert verdict(True, 7.0, 10.0, DEFAULT, FINAL_INSIDE) == (True, None)
+
+
+def test_verdict_is_null_where_the_window_cannot_show_the_hold():
+    # Shorter than hold_s: no run in it can be recovered.
+    recovered, why = verdict(False, 1.5, 1.5, DEFAULT, FINAL_INSIDE)
+    assert recovered is None and "shorter than hold_s (2 s)" in why
+    # Inside the thresholds at the end, for less than hold_s.
+    recovered, why = verdict(False, 1.38, 6.0, DEFAULT, FINAL_INSIDE)
+    assert recovered is None and "for the last 1.38 s" in why
+    # Struck again 0.5 s before the end, outside the thresholds after it.
+    recovered, why = verdict(False, 0.0, 8.0, DEFAULT, (0.0, 0.04, 0.0), last_impact_s=7.5)
+    assert recovered is None and "struck again at 7.50 s" in why and "0.50 s before" in why
+
+
+def test_verdict_is_false_outside_the_thresholds_naming_them():
+    recovered, why = verdict(False, 0.0, 8.0, DEFAULT, (-0.8, math.radians(2.5), 0.01),
+                             last_impact_s=1.0)
+    assert recovered is False
+    assert "|e_y| 0.8 m > 0.5" in why and "|e_psi| 2.5 deg > 2" in why and "yaw" not in why
+
+
+def test_plain_gives_python_values_and_no_subnormals():
+    record = plain({"vx0_mps": 2e-323, "a": np.float64(-4e-320), "b": [np.int64(3), (1.5,)],
+                    "c": {"d": np.bool_(True), "e": 1e-300}, "f": None, "g": "ok"})
+    assert record == {"vx0_mps": 0.0, "a": 0.0, "b": [3, [1.5]], "c": {"d": True, "e": 1e-300},
+                      "f": None, "g": "ok"}
+    assert type(record["a"]) is float and type(record["c"]["d"]) is bool

@@ -7,6 +7,7 @@ or a chunk of a batch of shape (N, T): a compiled pass over each run's samples.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ class Thresholds:
 _OUT = ("recovered", "time_to_recovery_s", "peak_lateral_deviation_m", "final_lateral_error_m",
         "final_heading_error_rad", "peak_yaw_rate_rad_s", "peak_sideslip_rad", "min_speed_mps",
         "max_steer_rad", "max_steer_rate_rad_s", "max_tractive_force_n",
-        "peak_lateral_accel_mps2", "peak_tyre_utilization", "saturated_s")
+        "peak_lateral_accel_mps2", "peak_tyre_utilization", "saturated_s", "held_s")
 
 
 @njit(cache=True, nogil=True)
@@ -85,6 +86,7 @@ def _measure(t, vx, vy, wz, steer, force, e_y, e_psi, e_wz, ay, use, sliding, la
         out[r, 11] = peak_ay
         out[r, 12] = peak_use
         out[r, 13] = saturated
+        out[r, 14] = t[r, n - 1] - t[r, first_inside] if first_inside < n else 0.0
 
 
 def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarray,
@@ -100,7 +102,8 @@ def recovery_metrics(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, wz: np.ndarr
     consecutive samples. Time to recovery is the earliest logged t from which |e_y|, |e_ψ| and
     the yaw rate relative to the path's (``yaw_rate_error``; wz itself on a straight path, the
     default) stay inside their thresholds to the end of the run, with at least ``hold_s``
-    left; NaN where a run did not recover (the writers turn it into a null). In a bend a car
+    left; NaN where a run did not recover (the writers turn it into a null); ``held_s`` is how
+    long they hold at the end (0 outside them at the last sample). In a bend a car
     on its path turns at the path's rate: only what it turns beyond that is a yaw-rate error.
     The tyres' figures (the kernel's log columns) are 0 where they are not given; the time an
     axle slides is counted a log interval at each sample that slides.
@@ -130,6 +133,37 @@ def time_to_recovery(t: np.ndarray, lateral_error: np.ndarray, heading_error: np
     return m["recovered"], m["time_to_recovery_s"]
 
 
+def verdict(recovered: bool, held_s: float, duration: float, thresholds: Thresholds,
+            final: tuple[float, float, float], last_impact_s: float | None = None,
+            ) -> tuple[bool | None, str | None]:
+    """(recovered, why not) of one run over a window of ``duration`` s: True; None where the
+    window cannot show the hold (shorter than ``hold_s``, struck again less than ``hold_s``
+    before its end, or inside the thresholds at its end for less than ``hold_s``); False where
+    it ends outside them (``final``: e_y, e_ψ and the yaw-rate error at its last sample, the
+    ones named). A window cut short by the host is the host's to mark."""
+    hold = thresholds.hold_s
+    if recovered:
+        return True, None
+    if duration < hold - _TIME_SLACK:
+        return None, (f"the window ({duration:g} s) is shorter than hold_s ({hold:g} s): no "
+                      "run in it can hold the thresholds that long")
+    if last_impact_s is not None and duration - last_impact_s < hold - _TIME_SLACK:
+        return None, (f"struck again at {last_impact_s:.2f} s (an impact's last impulse), "
+                      f"{duration - last_impact_s:.2f} s before the window's end: less than "
+                      f"hold_s ({hold:g} s) to hold the thresholds after it")
+    if held_s > 0.0:
+        return None, (f"inside the thresholds for the last {held_s:.2f} s of the window, less "
+                      f"than hold_s ({hold:g} s)")
+    e_y, e_psi, e_wz = (abs(v) for v in final)
+    outside = [f"{name} {value:.3g} {unit} > {limit:g}" for name, value, unit, limit in (
+        ("|e_y|", e_y, "m", thresholds.lateral_error_m),
+        ("|e_psi|", math.degrees(e_psi), "deg", thresholds.heading_error_deg),
+        ("|yaw-rate error|", e_wz, "rad/s", thresholds.yaw_rate_rad_s))
+        if value > limit]
+    return False, "outside the thresholds at the window's end: " + (", ".join(outside)
+                                                                     or "on one of them")
+
+
 def as_record(metrics: dict[str, np.ndarray]) -> dict[str, object]:
     """One run's metrics as plain Python values for JSON: NaN (no recovery) becomes None."""
     record: dict[str, object] = {}
@@ -139,3 +173,21 @@ def as_record(metrics: dict[str, np.ndarray]) -> dict[str, object]:
             v = None
         record[key] = v
     return record
+
+
+def plain(value: object) -> object:
+    """A record, nested dicts and lists of it, as plain Python values: numpy's scalars as
+    floats, ints and bools, and a subnormal float (below 2.2e-308: no measurement, the tail of
+    a decay: a crashed highway-env car's speed) as 0.0."""
+    if isinstance(value, dict):
+        return {key: plain(v) for key, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return 0.0 if v != 0.0 and abs(v) < sys.float_info.min else v
+    return value

@@ -36,6 +36,13 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return np.where(inside, a, wrapped)
 
 
+def frenet_speed(kappa: np.ndarray, e_y: np.ndarray, e_psi: np.ndarray, vx: np.ndarray,
+                 vy: np.ndarray) -> np.ndarray:
+    """The speed along the path, s' = (vx·cos e_ψ − vy·sin e_ψ) / (1 − κ·e_y) (the Frenet
+    frame; e_ψ against the path's direction)."""
+    return (vx * np.cos(e_psi) - vy * np.sin(e_psi)) / (1.0 - kappa * e_y)
+
+
 class ReferencePath:
     """A polyline in the world frame, extended beyond its ends along its first and last
     segments, so that a vehicle pushed past either end still has a defined error."""
@@ -138,6 +145,35 @@ class ReferencePath:
         seg = int(np.argmin(np.hypot(lateral, np.clip(along, lo, hi) - along)))
         return float(self._station0[seg] + np.clip(along[seg], lo[seg], hi[seg]))
 
+    def along(self, x: np.ndarray, y: np.ndarray,
+              psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lateral error, heading error, station) of a run's samples (1-D), in order: each
+        projected from the segment of the one before, from the path's start, as the kernels
+        follow the path (track.project). A path that comes back near itself (a closed track
+        going round again, a junction's turn) is measured where the run is on it, not where
+        it passes closest; ``errors`` takes the nearest point. On a one-segment path:
+        ``errors``, bit for bit, and the distance along it."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        if len(self._length) == 1:
+            e_y, e_psi = self.errors(x, y, psi)
+            (x0, y0), (dx, dy) = self._start[0], self._dir[0]
+            return e_y, e_psi, (x - x0) * dx + (y - y0) * dy
+        from postcrash.track import project
+
+        table = self.table()
+        lateral, heading, station = (np.empty(len(x)) for _ in range(3))
+        segment = 0
+        for k in range(len(x)):
+            segment, lateral[k], heading[k], station[k] = project(table, x[k], y[k], segment)
+        return lateral, wrap_angle(np.asarray(psi) - heading), station
+
+    def curvature_along(self, station: np.ndarray) -> np.ndarray:
+        """κ of the path at stations (0 on a path without curvature)."""
+        if not self.curvature.any():
+            return np.zeros(np.shape(station))
+        return np.interp(station, self.table()[:, PS], self.curvature)
+
     def curvature_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """κ of the path at the projections of the points (0 on a path without curvature)."""
         if not self.curvature.any():
@@ -147,16 +183,14 @@ class ReferencePath:
     def yaw_rate_error(self, x: np.ndarray, y: np.ndarray, psi: np.ndarray, vx: np.ndarray,
                        vy: np.ndarray, wz: np.ndarray) -> np.ndarray:
         """wz minus the path's turn rate at the car's speed along it, κ·s' with
-        s' = (vx·cos e_ψ − vy·sin e_ψ) / (1 − κ·e_y) (the Frenet frame); wz on a straight
-        path, bit for bit."""
+        s' = (vx·cos e_ψ − vy·sin e_ψ) / (1 − κ·e_y) (the Frenet frame), for a run's samples in
+        order (``along``); wz on a straight path, bit for bit."""
         wz = np.asarray(wz, dtype=np.float64)
         if not self.curvature.any():
             return wz
-        e_y, e_psi = self.errors(x, y, psi)
-        kappa = np.interp(np.vectorize(self.station)(x, y), self.table()[:, PS],
-                          self.curvature)
-        s_dot = (vx * np.cos(e_psi) - vy * np.sin(e_psi)) / (1.0 - kappa * e_y)
-        return wz - kappa * s_dot
+        e_y, e_psi, station = self.along(x, y, psi)
+        kappa = self.curvature_along(station)
+        return wz - kappa * frenet_speed(kappa, e_y, e_psi, vx, vy)
 
     def errors(self, x: np.ndarray, y: np.ndarray,
                psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -16,8 +16,8 @@ from postcrash import integrate, models
 from postcrash.control import ControlSpec, pack
 from postcrash.control import layout as L
 from postcrash.control.feedback import jacobian
-from postcrash.metrics import Thresholds, as_record, recovery_metrics
-from postcrash.path import ReferencePath, wrap_angle
+from postcrash.metrics import Thresholds, as_record, recovery_metrics, verdict
+from postcrash.path import ReferencePath, frenet_speed, wrap_angle
 from postcrash.vehicle import VehicleParams
 
 DEFAULT_THRESHOLDS = Thresholds()
@@ -128,6 +128,7 @@ class Takeover:
         self._k = 0
         self._first_kinematic = -1
         self._diverged = -1
+        self._last_kick = -1
         self.message: str | None = None
         self._log = integrate.new_log(round(duration / log_interval) + 1)
         integrate.log_state(self._state, 0, self._h, self._model, self._params, self._control,
@@ -197,11 +198,11 @@ class Takeover:
         """Everything ``advance`` changes, for ``restore``: a contact search goes back to the
         start of a stretch it has integrated (DESIGN §3.9)."""
         return (self._state.copy(), self._cstate.copy(), self._k, self._rows,
-                self._first_kinematic, self._diverged, self.message)
+                self._first_kinematic, self._diverged, self._last_kick, self.message)
 
     def restore(self, saved: tuple) -> None:
         state, cstate, self._k, self._rows, self._first_kinematic, self._diverged, \
-            self.message = saved
+            self._last_kick, self.message = saved
         self._state[:] = state
         self._cstate[:] = cstate
 
@@ -209,6 +210,8 @@ class Takeover:
         """An impulse: the body velocities and the yaw rate jump to these (body frame); the
         pose stays. The log's row at this instant, if it has one, keeps the state before."""
         self._state[0], self._state[1], self._state[2] = vx, vy, wz
+        if self.t <= self.duration + 0.5 * self._h:  # the last within the recovery's window
+            self._last_kick = self._k
 
     def _grow_log(self, rows: int) -> None:
         if rows > len(self._log):
@@ -232,36 +235,52 @@ class Takeover:
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The log, one row per log_interval from t = 0 (DESIGN §5 columns)."""
+        return self._logged()[0]
+
+    def _logged(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The trajectory, and the station of each row along the path: the errors are where
+        the run is on its path, followed row by row as the kernels follow it."""
         log = self._log[: self._rows]
         columns = {name: log[:, i].copy() for i, name in enumerate(integrate.LOG_NAMES)}
-        columns["lateral_error"], columns["heading_error"] = self._reference.errors(
+        columns["lateral_error"], columns["heading_error"], station = self._reference.along(
             columns["x"], columns["y"], columns["psi"])
-        return columns
+        return columns, station
 
     def metrics(self) -> dict[str, object]:
         """The recovery metrics over its window, t in [0, duration] (a host may drive the
         vehicle on past it: a wreck rolling to rest; its trajectory has those rows)."""
-        tr = self.trajectory()
+        tr, station = self._logged()
+        tr["station"] = station
         inside = tr["t"] <= self.duration + 0.5 * self._h
         if not inside.all():
             tr = {name: column[inside] for name, column in tr.items()}
-        # On a curve a car on its path is not parallel to it: its CG slips at the steady
-        # cornering sideslip. The recovery's heading error is taken from that attitude
-        # (on a straight path it is the heading error, bit for bit).
+        e_wz = tr["wz"]
         if self._reference.curvature.any():
-            kappa = self._reference.curvature_at(tr["x"], tr["y"])
-            tr["heading_error"] = wrap_angle(tr["heading_error"] + cornering_sideslip(
-                kappa, tr["vx"], self.vehicle))
-        e_wz = self._reference.yaw_rate_error(tr["x"], tr["y"], tr["psi"], tr["vx"], tr["vy"],
-                                              tr["wz"])
+            # On a curve a car on its path is not parallel to it: its CG slips at the steady
+            # cornering sideslip β. Its attitude is the path's direction less β, and it turns at
+            # the path's rate less β's own (β follows κ in and out of a bend: 0.06 rad/s at
+            # 10 m/s into the racetrack's 20 m arcs, over the 0.05 threshold on a car 3 cm
+            # from its path). On a straight path both are the path's, bit for bit.
+            kappa = self._reference.curvature_along(tr["station"])
+            e_wz = e_wz - kappa * frenet_speed(kappa, tr["lateral_error"], tr["heading_error"],
+                                               tr["vx"], tr["vy"])
+            sideslip = cornering_sideslip(kappa, tr["vx"], self.vehicle)
+            tr["heading_error"] = wrap_angle(tr["heading_error"] + sideslip)
+            if len(tr["t"]) > 1:
+                e_wz = e_wz + np.gradient(sideslip, tr["t"])
         record = as_record(recovery_metrics(
             tr["t"], tr["vx"], tr["vy"], tr["wz"], tr["steer"], tr["force"],
             tr["lateral_error"], tr["heading_error"], self._thresholds, e_wz,
             tr["lateral_accel"], tr["tyre_use"], tr["sliding"]))
+        last_impact = self._last_kick * self._h if 0 < self._last_kick else None
+        record["recovered"], record["recovered_reason"] = verdict(
+            record["recovered"], record["held_s"], self.duration, self._thresholds,
+            (tr["lateral_error"][-1], tr["heading_error"][-1], e_wz[-1]), last_impact)
         record["status"] = self.status
         record["kinematic_from_s"] = self.kinematic_from_s
         record["lateral_slide_bound_m"] = slide_bound(self.start.vy, self.vehicle)
         if self.diverged:
             record["recovered"], record["time_to_recovery_s"] = False, None
+            record["recovered_reason"] = "diverged"
             record["message"] = self.message
         return record
