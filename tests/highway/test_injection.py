@@ -176,12 +176,12 @@ def test_before_the_impact_the_environment_runs_as_without_the_wrapper():
 
     ego.step = logged
     obs, _ = wrapped.reset(seed=5)
-    np.testing.assert_array_equal(obs["env"], obs_raw)
+    np.testing.assert_array_equal(obs, obs_raw)
     idle = env_idle_action(raw.unwrapped)
     for _ in range(2):
         obs_raw, reward_raw, *_ = raw.step(idle)
         obs, reward, *_ = wrapped.step(idle)
-        np.testing.assert_array_equal(obs["env"], obs_raw)
+        np.testing.assert_array_equal(obs, obs_raw)
         assert reward == reward_raw
     assert wrapped.takeover is None
     raw.step(idle)

@@ -1,6 +1,6 @@
 """The highway-env host: ``CollisionInjection``, a gymnasium wrapper for post-collision
-recovery in any highway-env environment, and ``postcrash/CollisionRecovery-v0``, it on the
-fast highway."""
+recovery in any highway-env environment, ``RecoveryObservation``, the recovery's errors in the
+observation, and ``postcrash/CollisionRecovery-v0``, both on the fast highway."""
 
 from __future__ import annotations
 
@@ -18,9 +18,13 @@ def register_envs() -> None:
 
 
 def __getattr__(name: str):
-    # CollisionInjection imports highway-env: only when asked for.
+    # The wrappers import highway-env: only when asked for.
     if name == "CollisionInjection":
         from postcrash.highway.injection import CollisionInjection
 
         return CollisionInjection
+    if name == "RecoveryObservation":
+        from postcrash.highway.observation import RecoveryObservation
+
+        return RecoveryObservation
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

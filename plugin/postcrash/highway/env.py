@@ -3,8 +3,10 @@
 postcrash's highway: three lanes, 20 vehicles, 10 Hz frames (a whole number of 1 ms sub-steps),
 a 1 Hz policy, the ego in the middle lane held at 30 m/s (the speed the paper's presets are
 made for) with 120 m of free lane ahead, and the paper's Case 1 impact at 5 s with its control
-preset. Every keyword of ``gymnasium.make`` is CollisionInjection's (a scenario's keys), but
-``config`` (highway-fast-v0's config, over postcrash's) and ``render_mode``; a section given
+preset, the recovery's errors in the observation (RecoveryObservation). Every keyword of
+``gymnasium.make`` is CollisionInjection's (a scenario's keys), but ``config``
+(highway-fast-v0's config, over postcrash's), ``render_mode`` and ``recovery_observation``
+(False: the environment's own observation); a section given
 is merged over these defaults key by key (a ``collision`` with a ``striker`` takes no default
 vy0, wz0).
 """
@@ -17,6 +19,7 @@ import gymnasium
 
 if TYPE_CHECKING:
     from postcrash.highway.injection import CollisionInjection
+    from postcrash.highway.observation import RecoveryObservation
 
 BASE_ENV = "highway-fast-v0"
 # highway-fast-v0's config for postcrash's highway.
@@ -39,13 +42,15 @@ DEFAULTS = {
 
 
 def collision_recovery_env(config: dict | None = None, render_mode: str | None = None,
-                           **scenario: Any) -> CollisionInjection:
+                           recovery_observation: bool = True,
+                           **scenario: Any) -> CollisionInjection | RecoveryObservation:
     """The registered environment's entry point."""
     # Imported here: the constants above serve the scenario's checks without highway-env's
     # vehicles and postcrash's kernels.
     from postcrash.errors import InputError
     from postcrash.highway import ENV_ID
     from postcrash.highway.injection import CollisionInjection
+    from postcrash.highway.observation import RecoveryObservation
 
     if "env" in scenario:
         raise InputError(f"{ENV_ID}: env = {scenario['env']!r}: expected no env: this is "
@@ -61,4 +66,5 @@ def collision_recovery_env(config: dict | None = None, render_mode: str | None =
                 # A striker makes the impact: not the default state after it.
                 defaults = {k: v for k, v in defaults.items() if k not in ("vy0", "wz0")}
             merged[section] = {**defaults, **scenario[section]}
-    return CollisionInjection(env, **merged)
+    wrapped = CollisionInjection(env, **merged)
+    return RecoveryObservation(wrapped) if recovery_observation else wrapped

@@ -30,10 +30,9 @@ a0·steer_limit_deg (left positive), tractive force = F_i + a1·force_limit_n, s
 is "no control"; before it the ego drives under its environment's own behaviour (the
 environment gets its idle action: IDLE for meta-actions, zeros for continuous ones).
 
-Observation: a Dict, ``"env"``: the environment's own observation; ``"recovery"``: Box(4)
-float32 [e_y (m, left of the path positive), e_ψ (rad), vy (m/s, left positive), wz (rad/s,
-counter-clockwise)], in the world frame (DESIGN §2). Before the impact e_y, e_ψ are against the
-ego's current lane and vy = wz = 0.
+Observation: the environment's own, space and values (an agent trained on the environment
+runs in the wrapped one). ``RecoveryObservation`` (highway/observation.py) adds the recovery's
+errors beside it, as a Dict; ``postcrash/CollisionRecovery-v0`` has it on.
 
 Reward: the environment's own before the impact; after it, minus the lateral and heading
 errors in units of their recovery thresholds (halved) and minus 1 a new secondary collision.
@@ -126,8 +125,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
     frame of ``collision["time"]`` postcrash's model takes the ego over and drives it along
     its lane and route while the environment's traffic reacts; the episode ends ``duration``
     seconds later (truncated), or when the ego leaves the road (terminated). The observation
-    is ``{"env": the environment's own, "recovery": [e_y, e_psi, vy, wz]}``; at the end of
-    the episode ``info["recovery"]`` holds the run's metrics.
+    and its space are the environment's own (``RecoveryObservation`` adds [e_y, e_psi, vy,
+    wz]); at the end of the episode ``info["recovery"]`` holds the run's metrics.
 
     Args:
         env: A highway-env environment with one controlled vehicle (``gymnasium.make(id)``).
@@ -196,10 +195,6 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                 kind="external", law=RecoveryLaw(kind="external", f_i=self._control.law.f_i))
             self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._thresholds = scenario.metrics.thresholds()
-        self.observation_space = spaces.Dict({
-            "env": self.env.observation_space,
-            "recovery": spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float32),
-        })
         self._lane_paths: dict[tuple, ReferencePath] = {}
         self.takeover: Takeover | None = None
 
@@ -247,7 +242,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         road.postcrash = self
         if self._arrange_scene(base):
             obs = base.observation_type.observe()
-        return self._observation(obs), info
+        return obs, info
 
     def step(self, action):
         base = _highway_env(self.env)
@@ -271,7 +266,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                 info["crashed"] = False
             if terminated or truncated:
                 info["recovery"] = self.recovery_metrics()
-        return self._observation(obs), reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
     # --- the scene at reset ---------------------------------------------------------------------
 
@@ -639,7 +634,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
     # --- what an agent sees and gets ------------------------------------------------------------
 
     def recovery_state(self) -> np.ndarray:
-        """[e_y, e_ψ, vy, wz] of the ego (see the module's docstring)."""
+        """[e_y, e_ψ, vy, wz] of the ego (RecoveryObservation's, its docstring says how)."""
         base = _highway_env(self.env)
         ego = base.vehicle
         x, y, psi = from_highway(*ego.position, ego.heading)
@@ -649,9 +644,6 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             return np.array([e_y[0], e_psi[0], 0.0, 0.0])
         st = self.takeover.state
         return np.array([e_y[0], e_psi[0], st.vy, st.wz])
-
-    def _observation(self, obs) -> dict:
-        return {"env": obs, "recovery": self.recovery_state().astype(np.float32)}
 
     def _recovery_reward(self) -> float:
         e_y, e_psi, _, _ = self.recovery_state()
