@@ -156,3 +156,13 @@ def test_with_no_substep_the_run_says_the_one_that_fits_its_frame(tmp_path):
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["substep_s"] == 1 / 1200 and metrics["recovered"] is True
     assert json.loads((tmp_path / "run" / "scenario.json").read_text())["substep"] == 1 / 1200
+
+
+def test_an_impact_past_the_episode_is_exit_2_before_anything_runs(tmp_path):
+    # It ran 116 s and scored a crashed, frozen ego: recovered, vx0_mps 2e-323.
+    r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "d", "--set",
+                "collision.time=1000")
+    assert r.returncode == 2, r.stderr
+    assert "collision.time = 1000: expected an impact inside highway-fast-v0's episode (30 s" \
+        in r.stderr and "at most 29 s" in r.stderr
+    assert not (tmp_path / "d").exists()

@@ -25,8 +25,9 @@ SUB_15HZ = 1.0 / 900.0  # 60 sub-steps a 15 Hz frame
 # few m/s of lateral velocity at 24-30 m/s on the straight roads, 1-1.5 m/s at 8-16 m/s.
 CASES = {
     # env: (config, impact time s, vy0 m/s, wz0 rad/s, recovery s, substep s, metrics)
-    # At 10 s the ego has caught up with a vehicle in the next lane.
-    "highway-v0": ({"vehicles_count": 10}, 10.0, 6.0, 0.1, 4.0, SUB_15HZ, {}),
+    # At 9 s the ego has caught up with a vehicle in the next lane (at 9.73 s highway-env's
+    # crash check would freeze it: the environment's episode ends there).
+    "highway-v0": ({"vehicles_count": 10}, 9.0, 6.0, 0.1, 4.0, SUB_15HZ, {}),
     # At 12 s the ego (25 m/s) has caught up with the traffic highway-env places ahead of it.
     "highway-fast-v0": ({}, 12.0, 8.0, 0.1, 4.0, 0.001, {}),
     "merge-v0": ({}, 2.0, 5.0, 0.1, 4.0, SUB_15HZ, {}),
@@ -366,3 +367,30 @@ def test_without_noise_random_road_is_refused_naming_it(monkeypatch):
                                              r"installed \(pip install noise\)") as e:
             env.reset(seed=1)
         assert str(e.value).startswith("postcrash.highway.CollisionInjection: ")
+
+
+def test_an_impact_after_the_environments_own_episode_is_refused_naming_the_last_time():
+    # roundabout-v0's episode is 11 s (15 Hz frames, a 1 Hz policy): with 20 s of recovery
+    # the impact can be at 10 s at most, the recovery ending on a policy step.
+    with pytest.raises(InputError, match=r"collision.time = 11: expected an impact inside "
+                                         r"roundabout-v0's episode \(11 s, its config's "
+                                         r"duration\): at most 10 s"):
+        CollisionInjection(gym.make("roundabout-v0"), collision={"time": 11.0})
+    assert CollisionInjection(gym.make("roundabout-v0"), collision={"time": 10.0})
+    # two-way-v0 never ends its episode: any impact time is one it reaches.
+    assert CollisionInjection(gym.make("two-way-v0"), collision={"time": 1000.0})
+
+
+def test_an_ego_crashed_before_the_impact_is_not_scored():
+    env = CollisionInjection(gym.make("highway-fast-v0"), collision={"time": 1.0, "vy0": 1.0},
+                             control={"kind": "feedback"}, duration=2.0)
+    env.reset(seed=1)
+    env.unwrapped.vehicle.crashed = True  # as highway-env marks an ego its traffic ran into
+    while True:
+        _, _, terminated, truncated, info = env.step(env_idle_action(env.unwrapped))
+        if terminated or truncated:
+            break
+    recovery = info["recovery"]
+    assert recovery["env_crash_s"] == 0.0 and recovery["recovered"] is None
+    assert "crashed into its traffic at 0.00 s, 1.00 s before it" in recovery["recovered_reason"]
+    assert recovery["vx0_mps"] < env.unwrapped.config["reward_speed_range"][0]

@@ -64,6 +64,7 @@ from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
 from postcrash.highway.making import missing_package_error
 from postcrash.highway.road import FastRoad
+from postcrash.metrics import plain
 from postcrash.path import ReferencePath
 from postcrash.scenario import (
     HIGHWAY_ENV_KEYS,
@@ -96,6 +97,11 @@ _PATH_BEHIND_M = 30.0  # the reference path starts this far behind the ego
 _PATH_MARGIN_M = 200.0  # and reaches this far beyond the recovery's duration at its speed
 _JOIN_M = 1.0  # lanes of a route that end and start this close are one continuous lane
 _LANE_CHANGE_M = 10.0  # the length of a lane change on the route, beyond the gap
+# A next lane that starts farther than this from where a lane ends (a lane and a half of
+# highway-env's 4 m), or back the other way, does not continue it: the road ends there
+# (lane-keeping-v0's approach lane "continues" 135 m back at its sine lane's start;
+# intersection-v0's roads out of the junction turn into the lane back in).
+_LANE_GAP_M = 6.0
 # highway-env's roads step their curvature (no transition curves): the reference path is the
 # lane's centreline as a car drives it, its curvature changing over a few metres (path.py).
 TRANSITION_M = 3.0
@@ -183,6 +189,19 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self.frame_s = 1.0 / frequency
         self.impact_frame = round(collision.time * frequency)
         self.end_frame = self.impact_frame + round(scenario.duration * frequency)
+        end = episode_end_s(base)
+        if end is not None and collision.time > end - self.frame_s + 1e-9:
+            # After its end highway-env's episode is over: an impact then would strike what
+            # is left of it (an ego its traffic crashed into and froze, at 2e-323 m/s).
+            env_id = base.spec.id if base.spec is not None else type(base).__name__
+            # The last frame before the end from which the recovery ends on a policy step.
+            period = 1.0 / base.config["policy_frequency"]
+            last = math.floor((end - self.frame_s + scenario.duration) / period + 1e-9) \
+                * period - scenario.duration
+            raise InputError(
+                f"{source}: collision.time = {collision.time:g}: expected an impact inside "
+                f"{env_id}'s episode ({end:g} s, its config's duration): at most {last:g} s "
+                "(the recovery then runs its duration to its end)")
         striker = collision.striker
         if striker is not None and striker.vehicle not in (None, *STRIKER_POSITIONS):
             raise InputError(f"{source}: collision.striker.vehicle = {striker.vehicle!r}: "
@@ -220,6 +239,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self.reference: ReferencePath | None = None
         self.impact_time: float | None = None
         self.impact_lane = None
+        self.env_crash_s: float | None = None  # when the environment's own crash froze the ego
         self.speed_before_impact: float | None = None
         self.impact: impact.Impact | None = None
         self.striker: _Striker | None = None
@@ -314,6 +334,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
 
     def _before_frame(self, base: AbstractEnv) -> None:
         c = self.scenario.collision
+        if self.takeover is None and self.env_crash_s is None and base.vehicle.crashed:
+            self.env_crash_s = base.steps * self.frame_s  # it crashed in the frame before
         if self.takeover is None and c.enabled and base.steps == self.impact_frame:
             self._impact(base)
 
@@ -610,15 +632,19 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             if following == tuple(index):
                 break
             ahead = network.get_lane(following)
+            end = lane.position(lane.length, 0.0)
+            gap = np.linalg.norm(end - ahead.position(0.0, 0.0))
+            if gap > _LANE_GAP_M or math.cos(ahead.heading_at(0.0)
+                                             - lane.heading_at(lane.length)) < 0.0:
+                break
             # highway-env's arcs overrun their end angle (the racetrack's by 1°, 0.35 m into
             # the next lane): the next lane from where this one ends, not back over it (a
             # polyline that doubles back is a cusp to the spline, κ of 1/m); the spline bridges
             # _BRIDGE_M either side of the join, where the lanes' headings and offsets differ.
-            end = lane.position(lane.length, 0.0)
             start = float(np.clip(ahead.local_coordinates(end)[0], 0.0, ahead.length))
             spans[-1][3] = max(spans[-1][2], lane.length - _BRIDGE_M)
             start = min(ahead.length, start + _BRIDGE_M)
-            if np.linalg.norm(end - ahead.position(0.0, 0.0)) > _JOIN_M:
+            if gap > _JOIN_M:
                 # The route changes lane here (a roundabout's exit from its inner lane): the
                 # path changes lane over _LANE_CHANGE_M, as a driver would.
                 spans[-1][3] = max(spans[-1][2], lane.length - 0.5 * _LANE_CHANGE_M)
@@ -658,6 +684,18 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         record = self.takeover.metrics()
         if self.status is not None:
             record["status"] = self.status
+        if self.status == STATUS_LEFT_ROAD:
+            record["recovered"], record["time_to_recovery_s"] = False, None
+            record["recovered_reason"] = "left the road"
+        elif self.env_crash_s is not None:
+            # The environment's episode ended there (highway-env terminates on its ego's
+            # crash) and froze the ego: its speed decays to nothing, whatever the impact adds.
+            record["recovered"], record["time_to_recovery_s"] = None, None
+            record["recovered_reason"] = (
+                f"the environment's episode ended before the impact: its ego crashed into its "
+                f"traffic at {self.env_crash_s:.2f} s, {self.impact_time - self.env_crash_s:.2f}"
+                " s before it")
+        record["env_crash_s"] = self.env_crash_s
         record.update({
             "impact_time_s": self.impact_time,
             "vx0_mps": self.takeover.start.vx,
@@ -682,7 +720,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             secondary = [r for r in self.scene.records if r["impact"] == "secondary"
                          and name in (r["vehicle_a"], r["vehicle_b"])]
             record["secondary_collisions"] = len(secondary)
-        return record
+        return plain(record)
 
     def collisions(self) -> list[dict[str, object]] | None:
         """Every impact of the episode, the first included (DESIGN §3.9)."""
@@ -803,6 +841,21 @@ def _highway_env(env: gymnasium.Env) -> AbstractEnv:
         raise ValueError(f"{SOURCE}: {type(base).__name__} has several controlled vehicles; "
                          "the wrapper takes over one ego")
     return base
+
+
+def episode_end_s(base: AbstractEnv) -> float | None:
+    """When the environment's own episode ends (its config's ``duration``, s, where it
+    truncates there; None for one that never does: merge-v0, two-way-v0, lane-keeping-v0)."""
+    duration = base.config.get("duration")
+    if not isinstance(duration, (int, float)) or duration <= 0:
+        return None
+    now = base.time
+    try:
+        base.time = duration
+        ends = bool(base._is_truncated())
+    finally:
+        base.time = now
+    return float(duration) if ends else None
 
 
 def _frequencies(base: AbstractEnv) -> dict[str, int]:
