@@ -119,6 +119,20 @@ def test_the_plot_marks_postcrash_s_impacts_and_sumo_s_stay_in_its_files(impact_
             assert ".partial-" not in (folder / name).read_text(), name
     assert "collision with vehicle" in (a / "sumo.log").read_text()
     assert '<fcd-output value="fcd.parquet"/>' in (a / "collisions.xml").read_text()
+    # The video marks the same secondary collisions of the ego.
+    from pathlib import Path
+
+    from postcrash.sumo import video
+
+    table = video._read_fcd(a / "fcd.parquet")
+    rotation = video._Rotation(video._ego_heading(table, a / "fcd.parquet", "ego", t0))
+    frames = video._Fcd(table, t0 - 1.0, t0 + scenario.duration, rotation,
+                        video.vtype_sizes([Path(p) for p in scenario.sumo.route_files]))
+    shown = [(round(k.time, 3), k.partner)
+             for k in video.secondary_contacts(a, frames, "ego", t0)]
+    assert shown == [(round(r["time_s"], 3), r["vehicle_b"] if r["vehicle_a"] == "ego"
+                      else r["vehicle_a"]) for r in rows
+                     if "ego" in (r["vehicle_a"], r["vehicle_b"]) and r["impact"] == "secondary"]
 
 
 def test_traffic_is_the_same_until_the_impact_and_reacts_after(impact_and_baseline):
@@ -218,8 +232,8 @@ def test_an_absent_vehicle_exits_2_and_writes_nothing(tmp_path, side_by_side, ve
 def test_bad_sumo_input_exits_2(tmp_path, side_by_side):
     late = write_scenario(tmp_path, side_by_side, time=500.0, name="late")
     r = run_cli("run", late, "-o", tmp_path / "out")
-    assert r.returncode == 2 and "collision.time = 500.0: expected a time before sumo.end" \
-        in r.stderr
+    assert r.returncode == 2 and ("collision.time = 500.0: expected an impact before SUMO's "
+                                  "end (40 s): at most 30 s") in r.stderr
     missing = write_scenario(tmp_path, side_by_side, network="nowhere.net.xml", name="missing")
     r = run_cli("run", missing, "-o", tmp_path / "out")
     assert r.returncode == 2

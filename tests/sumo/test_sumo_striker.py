@@ -134,7 +134,9 @@ def test_the_same_impact_gives_the_model_backend_s_start(side_impact):
 ])
 def test_a_bad_striker_exits_2(tmp_path, sets, needle):
     args = [a for s in sets for a in ("--set", s)]
-    r = run_cli("run", SCENARIO, "-o", tmp_path / "out", "--set", "sumo.end=141", *args)
+    # Up to 1 s after the impact, where the checks are made: a window cut short, asked for.
+    r = run_cli("run", SCENARIO, "-o", tmp_path / "out", "--set", "sumo.end=141",
+                "--set", "metrics.allow_truncated=true", *args)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr, r.stderr
     assert not (tmp_path / "out").exists()

@@ -188,25 +188,21 @@ def _road(network: Path, rotation: _Rotation, box: tuple[float, float, float, fl
 
 
 def secondary_contacts(folder: Path, fcd: _Fcd, ego: str, since: float) -> list[Contact]:
-    """The ego's collisions after the impact: SUMO's (collisions.xml) and postcrash's own count
-    (metrics.json's ``secondary_collision_events``, when the folder has it), one entry a
-    collision (contacts with the same vehicle within ``CONTACT_MERGE_S`` are one), placed
-    between the two vehicles' centres."""
+    """The ego's collisions after the impact, postcrash's (metrics.json's
+    ``secondary_collision_events``, when the folder has it; SUMO's own lane-based warnings in
+    collisions.xml are not postcrash's contacts), one entry a collision (contacts with the
+    same vehicle within ``CONTACT_MERGE_S`` are one), placed between the two vehicles'
+    centres."""
     import json
 
     found: list[tuple[float, str]] = []
-    collisions = folder / "collisions.xml"
-    if collisions.exists():
-        for c in ET.parse(collisions).getroot().iter("collision"):
-            t, collider, victim = float(c.get("time", "nan")), c.get("collider"), c.get("victim")
-            if ego in (collider, victim) and t >= since - 1e-9:
-                found.append((t, victim if collider == ego else collider))
     metrics = folder / "metrics.json"
     if metrics.exists():
         record = json.loads(metrics.read_text(encoding="utf-8"))
         if record.get("vehicle") == ego:
             found += [(e["time_s"], e["vehicle"])
-                      for e in record.get("secondary_collision_events", [])]
+                      for e in record.get("secondary_collision_events", [])
+                      if e["time_s"] >= since - 1e-9]
     contacts: list[Contact] = []
     last: dict[str, float] = {}
     for t, partner in sorted(found):
