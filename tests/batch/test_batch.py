@@ -72,6 +72,29 @@ def test_a_batch_row_is_the_single_run_of_its_scenario(impacts):
         assert row[key] == value, key
 
 
+def test_a_window_too_short_to_hold_is_unknown_in_a_row_as_in_a_single_run(tmp_path):
+    """duration 1.5 s < hold_s 2 s: recovered null with its reason, in the batch kernel's rows
+    as in Takeover.metrics, and out of the recovered share."""
+    exp = write_experiment(tmp_path, 'runs = 4\nseed = 3\n[vary]\n"collision.vy0" = '
+                           '{uniform = [0.0, 1.0]}\n', base=str(tmp_path / "short.toml"))
+    (tmp_path / "short.toml").write_text(
+        (SCENARIOS / "paper_case1_generalized.toml").read_text() + "\n", encoding="utf-8")
+    text = (tmp_path / "short.toml").read_text().replace("duration = 20.0", "duration = 1.5")
+    (tmp_path / "short.toml").write_text(text)
+    r = run_cli("batch", exp, "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    for row in rows(tmp_path / "out"):
+        scenario = load_experiment(exp).base.model_copy(deep=True)
+        data = scenario.model_dump(exclude_none=True)
+        data["collision"]["vy0"] = row["collision.vy0"]
+        single = run_scenario(type(scenario).model_validate(data)).metrics
+        assert row["recovered"] is None and single["recovered"] is None
+        assert row["recovered_reason"] == single["recovered_reason"]
+        assert "shorter than hold_s" in row["recovered_reason"]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["recovery_unknown"] == 4 and summary["recovered_fraction"] is None
+
+
 @pytest.mark.parametrize(("name", "runs", "keys"), [
     ("impacts_case2", 2000, ["collision.vy0", "collision.wz0"]),
     ("vehicles", 200, ["vehicle.preset", "vehicle.mass_scale"]),

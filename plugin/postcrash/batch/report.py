@@ -78,13 +78,16 @@ def _statistics(table: pa.Table) -> dict:
     peak = _floats(finished, "peak_lateral_deviation_m")
     worst = int(np.argmax(peak)) if len(peak) else None
     statuses = pc.value_counts(table["status"]).to_pylist()
+    # A run whose window cannot show the hold is neither (recovered null): out of the share.
+    unknown = finished["recovered"].null_count
+    known = finished.num_rows - unknown
     result = {
         "runs": table.num_rows,
         "finished": finished.num_rows,
         "errors": table.num_rows - finished.num_rows,
         "recovered": recovered.num_rows,
-        "recovered_fraction": recovered.num_rows / finished.num_rows if finished.num_rows
-        else None,
+        "recovery_unknown": unknown,
+        "recovered_fraction": recovered.num_rows / known if known else None,
         "time_to_recovery_s": _percentiles(_floats(recovered, "time_to_recovery_s")),
         "peak_lateral_deviation_m": _percentiles(peak),
         "peak_within": _peak_within(finished, peak),

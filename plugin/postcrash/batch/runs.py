@@ -22,7 +22,7 @@ import numpy as np
 from postcrash import integrate
 from postcrash.control import N_CONTROL, N_CSTATE, pack
 from postcrash.errors import InputError
-from postcrash.metrics import Thresholds, recovery_metrics
+from postcrash.metrics import Thresholds, recovery_metrics, verdict
 from postcrash.models import model_id
 from postcrash.path import ReferencePath
 from postcrash.runner import (
@@ -229,6 +229,15 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
         ttr = metrics["time_to_recovery_s"]
         columns = {key: values.tolist() for key, values in metrics.items()}
         columns["time_to_recovery_s"] = [None if math.isnan(v) else v for v in ttr.tolist()]
+        # Recovered, not, or unknown (a window too short to show the hold), as a single run
+        # of the same scenario says it (Takeover.metrics).
+        verdicts = [verdict(ok, held, scenario.duration, g.thresholds, (ey, epsi, wz))
+                    for ok, held, scenario, ey, epsi, wz in zip(
+                        columns["recovered"], columns["held_s"], g.scenarios,
+                        e_y[:, -1].tolist(), e_psi[:, -1].tolist(), col["wz"][:, -1].tolist(),
+                        strict=True)]
+        columns["recovered"] = [v for v, _ in verdicts]
+        columns["recovered_reason"] = [why for _, why in verdicts]
         low = g.first_kinematic >= 0
         columns["status"] = np.where(low, STATUS_LOW_SPEED, STATUS_OK).tolist()
         columns["message"] = [None] * len(g.runs)
@@ -238,6 +247,7 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
         for r, message in messages.items():
             columns["status"][r], columns["message"][r] = STATUS_DIVERGED, message
             columns["recovered"][r], columns["time_to_recovery_s"][r] = False, None
+            columns["recovered_reason"][r] = "diverged"
         impacts = [model_impact_of(scenario) for scenario in g.scenarios]
         for key in IMPACT_COLUMNS:
             columns[key] = [None if i is None else i.record()[key] for i in impacts]

@@ -18,7 +18,10 @@ from postcrash.outputs import claim, write_marker
 
 # Every column a row may have, in order after run_id, index and the varied keys.
 METRIC_COLUMNS: dict[str, pa.DataType] = {
-    "recovered": pa.bool_(),
+    "recovered": pa.bool_(),  # null: the window cannot show the hold (recovered_reason)
+    "recovered_reason": pa.string(),
+    "held_s": pa.float64(),
+    "window_s": pa.float64(),
     "time_to_recovery_s": pa.float64(),
     "peak_lateral_deviation_m": pa.float64(),
     "final_lateral_error_m": pa.float64(),
