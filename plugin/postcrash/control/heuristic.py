@@ -74,7 +74,7 @@ PRESETS: dict[str, RecoveryLaw] = {
 }
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def pulse(t, amplitude, t0, t1):
     """A half sine on [t0, t1): eqs. 13, 16 and 20 with T = 2·(t1 − t0)."""
     if t0 <= t < t1:
