@@ -58,7 +58,9 @@ def test_a_chain_of_impacts_each_resolved_and_recorded(pileup):
             assert 0.0 < r[f"{name}_mais3_risk"] < 1.0 and 0.0 <= r[f"{name}_pdof_deg"] < 360.0
     assert metrics["max_delta_v_mps"] == max(
         max(r["a_delta_v_mps"], r["b_delta_v_mps"]) for r in rows)
-    assert f"impacts {metrics['impacts']}" in stdout
+    # The printed line counts the same list: the striker's impact, then the later ones.
+    assert f"the striker's impact (delta-V {rows[0]['a_delta_v_mps']:.1f} m/s), then " \
+           f"{len(rows) - 1} secondary impacts" in stdout
 
 
 def test_no_ghosts_between_a_postcrash_vehicle_and_any_other(pileup):
