@@ -40,7 +40,7 @@ def main() -> None:
             run_episode(env, seed)
             plain.append(time.perf_counter() - start)
             start = time.perf_counter()
-            frames, _ = record_video(scenario, Path(tmp) / "episode.mp4")
+            frames, *_ = record_video(scenario, Path(tmp) / "episode.mp4")
             video.append(time.perf_counter() - start)
     best_plain, best_video = min(plain), min(video)
     ratio = episode_s / best_plain

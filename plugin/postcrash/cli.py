@@ -307,12 +307,15 @@ def _dispatch(args: argparse.Namespace) -> int:
             if scenario.backend == "sumo":
                 from postcrash.sumo.video import record_sumo_video
 
-                frames, seconds = record_sumo_video(scenario, partial, str(args.scenario))
+                frames, seconds, metrics, collisions = record_sumo_video(
+                    scenario, partial, str(args.scenario))
             else:
                 from postcrash.highway.run import record_video
 
-                frames, seconds = record_video(scenario, partial, source=str(args.scenario))
-        print(f"{scenario.name}: {frames} frames, {seconds:.1f} s -> {args.output}")
+                frames, seconds, metrics, collisions = record_video(
+                    scenario, partial, source=str(args.scenario))
+        print(_summary(scenario.name, metrics, collisions)
+              + f"; {frames} frames, {seconds:.1f} s -> {args.output}")
         return EXIT_OK
     if args.command == "batch":
         _say_if_compiling()

@@ -714,6 +714,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             record["striker"] = self.striker.metrics()
         if self.scenario.contacts.enabled:
             name = self._name(ego)
+            record["vehicle"] = name  # the ego's name in collisions.parquet
             record.update(impacts_summary(self.scene, name))
             record["vehicles"] = [{**s.metrics(), "impact_time_s": s.impact_time_s}
                                   for s in self.struck.values()]

@@ -88,10 +88,10 @@ def _private_dir(path: str) -> bool:
 
 
 def record_video(scenario: Scenario, target: Path,
-                 source: str = "scenario") -> tuple[int, float]:
+                 source: str = "scenario") -> tuple[int, float, dict, list[dict] | None]:
     """Record one episode to ``target`` (MP4), a frame every simulation step, in real time;
-    returns the video's frames and seconds. Written beside the target and moved into place
-    whole."""
+    returns the video's frames and seconds, and the episode's recovery record and impacts.
+    Written beside the target and moved into place whole."""
     private_runtime_dir()
     import imageio_ffmpeg
     from gymnasium.wrappers import RecordVideo
@@ -106,11 +106,12 @@ def record_video(scenario: Scenario, target: Path,
         # highway-env hands its intermediate frames to the wrapper: every simulation step.
         env.unwrapped.set_record_video_wrapper(recorder)
         recorder.frames_per_sec = env.unwrapped.config["simulation_frequency"]  # real time
-        run_episode(recorder, hw.seed)
+        info = run_episode(recorder, hw.seed)
+        collisions = env.collisions() if env.takeover is not None else None
         recorder.close()
         videos = sorted((Path(tmp) / "video").glob("*.mp4"))
         if not videos:
             raise RuntimeError("gymnasium's RecordVideo wrote no video")
         frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(videos[0]))
         shutil.move(str(videos[0]), target)
-    return frames, seconds
+    return frames, seconds, info.get("recovery") or {"status": "no_impact"}, collisions

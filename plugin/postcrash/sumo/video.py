@@ -504,8 +504,9 @@ def _routes(scenario: Scenario) -> list[Path]:
 
 
 def record_sumo_video(scenario: Scenario, target: Path, source: str = "scenario"
-                      ) -> tuple[int, float]:
-    """Run a SUMO scenario (in a temporary folder) and render it to ``target``: the struck
+                      ) -> tuple[int, float, dict, list[dict] | None]:
+    """Run a SUMO scenario (in a temporary folder) and render it to ``target``; returns the
+    video's frames and seconds, and the run's metrics and impacts. The video shows the struck
     vehicle from 5 s before its impact to 2 s after its recovery window. A run without the
     impact (``collision.enabled = false``, a baseline) shows the same window around the
     vehicle and time the scenario names, so that the two videos can be compared side by side."""
@@ -523,7 +524,8 @@ def record_sumo_video(scenario: Scenario, target: Path, source: str = "scenario"
             first = (scenario.collision if not isinstance(scenario.collision, list)
                      else scenario.collision[0])
             ego, impact_time = first.vehicle, first.time
-        return render_video(folder, _network(scenario), target, ego=ego,
-                            impact_time=impact_time, duration=scenario.duration,
-                            step_length=scenario.sumo.step, title=scenario.name,
-                            routes=_routes(scenario), struck=struck)
+        frames, seconds = render_video(folder, _network(scenario), target, ego=ego,
+                                       impact_time=impact_time, duration=scenario.duration,
+                                       step_length=scenario.sumo.step, title=scenario.name,
+                                       routes=_routes(scenario), struck=struck)
+        return frames, seconds, m, result.collisions
