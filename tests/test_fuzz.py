@@ -135,6 +135,8 @@ CASES = [
     ("tune-into-a-file", ["tune", CASE1, "-o", "a_file"], 2, "is a file"),
     ("paper-into-a-users-folder", ["paper", "-o", "."], 2, "postcrash did not write"),
     ("check-a-directory", ["check", "adir"], 2, "Is a directory"),
+    ("check-a-window-beyond-sumo-s-end", ["check", SUMO, "--set", "collision.time=175"], 2,
+     "collision.time"),
     # batch
     ("batch-workers-0", ["batch", "exp.toml", "-o", "OUT", "--workers", "0"], 2, "--workers"),
     ("batch-workers-negative", ["batch", "exp.toml", "-o", "OUT", "--workers", "-3"], 2,

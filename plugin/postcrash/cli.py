@@ -264,6 +264,11 @@ def _dispatch(args: argparse.Namespace) -> int:
 
     if args.command == "check":
         scenario = load_scenario(args.scenario, args.sets)
+        if scenario.backend == "sumo":  # the window's fit in SUMO's end, as run checks it
+            from postcrash.sumo.window import check_windows, end_named
+
+            check_windows(scenario, scenario.sumo.end_s, scenario.sumo.step,
+                          end_named(scenario), str(args.scenario))
         print(f"{args.scenario}: ok: {scenario.name!r}, backend {scenario.backend}, "
               f"{scenario.duration:g} s at {_seconds(scenario.substep)} sub-steps")
         return EXIT_OK

@@ -21,6 +21,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "recovered": pa.bool_(),  # null: the window cannot show the hold (recovered_reason)
     "recovered_reason": pa.string(),
     "held_s": pa.float64(),
+    "duration_s": pa.float64(),
     "window_s": pa.float64(),
     "time_to_recovery_s": pa.float64(),
     "peak_lateral_deviation_m": pa.float64(),
