@@ -10,6 +10,8 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
+from postcrash.cli import main
+
 from .conftest import REPO, SCENARIOS, run_cli, snapshot
 
 CASE1 = str(SCENARIOS / "paper_case1_generalized.toml")
@@ -189,15 +191,19 @@ def test_the_list_is_long_and_covers_every_command():
 
 @pytest.mark.parametrize(("args", "status", "needle"), [c[1:] for c in CASES],
                          ids=[c[0] for c in CASES])
-def test_a_bad_or_extreme_input(user_folder, args, status, needle):
+def test_a_bad_or_extreme_input(user_folder, args, status, needle, monkeypatch, capsys):
+    """Through the command line's own entry point (what `postcrash` runs), in the user's
+    folder; in this process, so that 57 cases cost seconds, not an interpreter's start each."""
     out = user_folder / "OUT"
     args = [str(out) if a == "OUT" else a.replace("{dir}", str(user_folder)) for a in args]
     before = snapshot(user_folder)
-    r = run_cli(*args, cwd=user_folder)
-    assert "Traceback" not in r.stderr, r.stderr
-    assert r.returncode == status, r.stderr
+    monkeypatch.chdir(user_folder)
+    returned = main(args)
+    stderr = capsys.readouterr().err
+    assert "Traceback" not in stderr, stderr
+    assert returned == status, stderr
     if status == 2:
-        assert "postcrash: error:" in r.stderr and needle in r.stderr, r.stderr
+        assert "postcrash: error:" in stderr and needle in stderr, stderr
         assert snapshot(user_folder) == before  # nothing written, nothing touched
         return
     after = snapshot(user_folder)
@@ -207,3 +213,10 @@ def test_a_bad_or_extreme_input(user_folder, args, status, needle):
     if (out / "collisions.parquet").exists():
         rows = pq.read_table(out / "collisions.parquet").to_pylist()
         assert all(_sound(x) for x in _floats(rows)), rows
+
+
+def test_the_command_exits_2_as_a_process_too(tmp_path):
+    """The status a shell sees, for one case of the list."""
+    r = run_cli("run", CASE1, "-o", tmp_path / "out", "--set", "collision.vy0=nan")
+    assert r.returncode == 2 and "collision.vy0" in r.stderr
+    assert list(tmp_path.iterdir()) == []
