@@ -4,9 +4,25 @@ import json
 
 import pytest
 
+from postcrash.cli import main
 from postcrash.outputs import VIDEO_TAG, is_postcrash_video
 
 from .conftest import SCENARIOS, snapshot
+
+
+@pytest.fixture
+def cli(capsys):
+    """The command line's entry point in this process (tests/test_cli.py runs it as one)."""
+
+    class Done:
+        def __init__(self, returncode: int, stderr: str) -> None:
+            self.returncode, self.stderr = returncode, stderr
+
+    def run(*args) -> Done:
+        returncode = main([str(a) for a in args])
+        return Done(returncode, capsys.readouterr().err)
+
+    return run
 
 CASE1 = SCENARIOS / "paper_case1_generalized.toml"
 EXPERIMENT = """base = "{base}"
