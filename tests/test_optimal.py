@@ -101,7 +101,9 @@ def test_postcrash_optimal_writes_its_files(tmp_path, capsys):
                str(out), "--set", "duration=10.0"])
     assert rc == 0, capsys.readouterr().err
     assert {p.name for p in out.iterdir()} == {"trajectory.parquet", "optimal.json",
-                                               "optimal.png"}
+                                               "optimal.png", ".postcrash.json"}
+    assert json.loads((out / ".postcrash.json").read_text())["files"] == [
+        "optimal.json", "optimal.png", "trajectory.parquet"]
     record = json.loads((out / "optimal.json").read_text())
     for key in ("peak_lateral_deviation_m", "recoverable", "time_to_recovery_s", "status",
                 "solve_s"):

@@ -101,8 +101,8 @@ def test_cli_writes_a_control_table_that_reproduces_the_tuned_run(cli, tmp_path)
     out = tmp_path / "tune"
     r = cli("tune", scenario, "-o", out, *[a for s in sets for a in ("--set", s)])
     assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["control.toml", "convergence.png",
-                                                      "tune.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".postcrash.json", "control.toml",
+                                                      "convergence.png", "tune.json"]
     assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = tomllib.loads((out / "control.toml").read_text())
     assert list(table) == ["control"]
