@@ -64,6 +64,7 @@ def mild_impact(env_id: str, seed: int, duration: float = DURATION_S) -> dict:
             "final_heading_error_rad": r["final_heading_error_rad"],
             "peak_lateral_deviation_m": r["peak_lateral_deviation_m"],
             "status": r["status"], "secondary_impacts": r.get("secondary_impacts"),
+            "speed_before_impact_mps": r.get("speed_before_impact_mps"),
             "reason": r.get("recovered_reason")}
 
 

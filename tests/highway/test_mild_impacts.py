@@ -38,6 +38,12 @@ def test_a_mild_impact_recovers_or_the_record_says_why(env_id):
         assert row["status"] == "left_road" and row["recovered"] is False
         assert row["reason"] == "left the road"
         return
+    if row["speed_before_impact_mps"] == 0.0:
+        # random-road-v0 (with noise installed) stands its ego still, 3.4 m beside its lane:
+        # a car at rest is not driven back; the record says so (low speed, its e_y named).
+        assert row["status"] == "low_speed" and row["recovered"] is False, row
+        assert row["reason"].startswith("outside the thresholds") and "|e_y|" in row["reason"]
+        return
     assert row["status"] == "ok", row
     # lane-keeping-v0 puts its ego 4 m beside its lane: the task is to steer back to it.
     offset = 4.0 if env_id == "lane-keeping-v0" else 0.0
