@@ -3,6 +3,7 @@ and one figure of them all (``postcrash run SCENARIO -o DIR --compare KIND``).""
 
 from __future__ import annotations
 
+import typing
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -11,9 +12,10 @@ import numpy as np
 from postcrash.errors import InputError
 from postcrash.outputs import output_dir, write_json
 from postcrash.runner import RunResult, run_scenario, write_run
-from postcrash.scenario import Scenario
+from postcrash.scenario import ControlSection, Scenario
 
-KINDS = ("none", "heuristic", "brake", "feedback", "tuned")
+# The kinds a scenario's [control] takes, from its schema.
+KINDS = typing.get_args(ControlSection.model_fields["kind"].annotation)
 
 
 def kinds_of(scenario: Scenario, text: str) -> list[str]:
