@@ -7,11 +7,7 @@ import numpy as np
 from scipy.interpolate import make_splprep
 from scipy.ndimage import gaussian_filter1d
 
-# Columns of the table the compiled kernels read a path from (``ReferencePath.table``): the
-# vertices' position, the path's direction there (unwrapped along the path), the curvature for
-# control, and the station.
-PX, PY, PTHETA, PKAPPA, PS = range(5)
-N_PATH = 5
+from postcrash.track import N_PATH, PKAPPA, PS, PTHETA, PX, PY, project
 
 # Smoothing a lane centreline: the spline stays about this close (RMS) to the polyline it
 # smooths, so that a vehicle SUMO drives along the polyline measures a few cm from it at most.
@@ -159,8 +155,6 @@ class ReferencePath:
             e_y, e_psi = self.errors(x, y, psi)
             (x0, y0), (dx, dy) = self._start[0], self._dir[0]
             return e_y, e_psi, (x - x0) * dx + (y - y0) * dy
-        from postcrash.track import project
-
         table = self.table()
         lateral, heading, station = (np.empty(len(x)) for _ in range(3))
         segment = 0

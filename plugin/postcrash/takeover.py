@@ -8,7 +8,6 @@ the trajectory log and the recovery metrics against the reference path.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,6 +17,7 @@ from postcrash.control import layout as L
 from postcrash.control.feedback import jacobian
 from postcrash.metrics import Thresholds, as_record, recovery_metrics, verdict
 from postcrash.path import ReferencePath, frenet_speed, wrap_angle
+from postcrash.state import EgoState
 from postcrash.vehicle import VehicleParams
 
 DEFAULT_THRESHOLDS = Thresholds()
@@ -25,6 +25,9 @@ STATUS_OK = "ok"
 STATUS_LOW_SPEED = "low_speed"  # the kinematic model took over below min_speed (DESIGN §3.5)
 STATUS_DIVERGED = "diverged"  # RK4 blew up: the sub-step is too long for this vehicle
 _RK4_STABLE = 2.78  # RK4's stability region reaches h·|λ| = 2.785 on the negative real axis
+# The columns of a run's trajectory.parquet (DESIGN §5), of ``Takeover.columns``.
+TRAJECTORY_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force",
+                      "lateral_error", "heading_error")
 
 
 def stable_substep(vehicle: VehicleParams, model: int, vx: float) -> float:
@@ -33,21 +36,6 @@ def stable_substep(vehicle: VehicleParams, model: int, vx: float) -> float:
     jac = jacobian(model, vx, vehicle.as_tuple())[:, :2]  # the one feedback's gains use
     fastest = float(np.abs(np.linalg.eigvals(jac)).max())
     return _RK4_STABLE / fastest if fastest > 0.0 else math.inf
-
-
-@dataclass(frozen=True)
-class EgoState:
-    """Body velocities and CG pose in the world frame (DESIGN §2)."""
-
-    vx: float
-    vy: float
-    wz: float
-    x: float
-    y: float
-    psi: float
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.vx, self.vy, self.wz, self.x, self.y, self.psi], dtype=np.float64)
 
 
 def steps_in(interval: float, substep: float, what: str) -> int:
@@ -236,6 +224,11 @@ class Takeover:
     def trajectory(self) -> dict[str, np.ndarray]:
         """The log, one row per log_interval from t = 0 (DESIGN §5 columns)."""
         return self._logged()[0]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The log as ``trajectory.parquet`` has it: TRAJECTORY_COLUMNS."""
+        trajectory = self.trajectory()
+        return {name: trajectory[name] for name in TRAJECTORY_COLUMNS}
 
     def _logged(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """The trajectory, and the station of each row along the path: the errors are where

@@ -11,7 +11,11 @@ import math
 
 from numba import njit
 
-from postcrash.path import PKAPPA, PS, PTHETA, PX, PY
+# Columns of the table the compiled kernels read a path from (``ReferencePath.table``): the
+# vertices' position, the path's direction there (unwrapped along the path), the curvature for
+# control, and the station.
+PX, PY, PTHETA, PKAPPA, PS = range(5)
+N_PATH = 5
 
 
 @njit(cache=True, forceinline=True)

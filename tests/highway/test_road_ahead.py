@@ -69,7 +69,7 @@ def test_a_racetrack_path_is_one_a_car_can_drive_round_and_round():
     base = env.unwrapped
     path, lanes = env._route_path(base, base.vehicle)
     table = path.table()
-    from postcrash.path import PKAPPA, PS, PTHETA
+    from postcrash.track import PKAPPA, PS, PTHETA
 
     kappa = table[:, PKAPPA]
     # The tightest lane is the inner arc of 15 m radius: nothing tighter, and the heading's

@@ -26,8 +26,7 @@ from scipy.linalg import expm, solve_discrete_are
 from postcrash import models
 from postcrash.control import esc
 from postcrash.control import layout as L
-from postcrash.path import PKAPPA, PS
-from postcrash.track import curvature_at, project, wrap
+from postcrash.track import PKAPPA, PS, curvature_at, project, wrap
 from postcrash.vehicle import (
     C_AF,
     C_AR,

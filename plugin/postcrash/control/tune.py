@@ -38,7 +38,7 @@ from postcrash.track import wrap
 from postcrash.vehicle import VehicleParams
 
 if TYPE_CHECKING:
-    from postcrash.takeover import EgoState
+    from postcrash.state import EgoState
 
 MARGIN = 0.9  # the search's thresholds are the scenario's times this
 ERROR_WEIGHT = 0.02  # s of cost per unit of mean normalised error
