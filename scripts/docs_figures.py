@@ -2,10 +2,11 @@
 
     python scripts/docs_figures.py [--only NAME ...]
 
-Each figure is the output of a postcrash command, copied into docs/figures/ and, above 300 KB,
-reduced to a palette PNG. The runs are small (a few minutes on one core in all): the paper's
-cases, two SUMO runs, and the controllers experiment without its `tuned` kind (whose
-2000 impacts take about 17 min at 0.5 s a run), on one worker. The figures' numbers go to
+Each figure is the output of a postcrash command (a control kind's is drawn here from its run's
+trajectory), copied into docs/figures/ and, above 300 KB, reduced to a palette PNG. The runs
+are small (a few minutes on one core in all): the paper's cases, Case 1 under each control kind,
+two SUMO runs, and the controllers experiment without its `tuned` kind (whose 2000 impacts take
+about 17 min at 0.5 s a run), on one worker. The figures' numbers go to
 docs/figures/figures.json, which the pages quote.
 """
 
@@ -87,6 +88,75 @@ def sumo(tmp: Path, numbers: dict) -> None:
                                                  "secondary_collisions")}
 
 
+# A figure a control kind: the paper's Case 1 (model backend) under it, beside no control; and
+# the wheel brakes (ESC) on and off after scenarios/side_impact.toml's striker hits 1.5 m ahead
+# of the CG, which spins the ego. A figure: (scenario, its lines: (run, label, --set values)).
+CASE1 = "scenarios/paper_case1_generalized.toml"
+SPIN = ["collision.striker.offset_m=1.5"]
+KIND_FIGURES = {
+    "none": (CASE1, [("none", "none", ["control.kind=none"])]),
+    "heuristic": (CASE1, [("heuristic", "heuristic (Case 1 preset)", [])]),
+    "brake": (CASE1, [("brake", "brake", ["control.kind=brake"])]),
+    "feedback": (CASE1, [("feedback", "feedback", ["control.kind=feedback"])]),
+    "tuned": (CASE1, [("tuned", "tuned (from the Case 1 preset)", ["control.kind=tuned"])]),
+    "wheel_brakes": ("scenarios/side_impact.toml", [
+        ("spin_esc", "feedback, ESC", SPIN),
+        ("spin_no_wheel_brakes", "feedback, no wheel brakes",
+         [*SPIN, "control.wheel_brakes=false"])]),
+}
+KIND_FIELDS = ("recovered", "time_to_recovery_s", "peak_lateral_deviation_m",
+               "peak_yaw_rate_rad_s", "max_steer_rad", "status")
+
+
+def kinds(tmp: Path, numbers: dict) -> None:
+    """A run a control kind: its lateral error and its steering (the wheel brakes' figure:
+    its yaw rate) against time, Case 1's uncontrolled run beneath in grey."""
+    import pyarrow.parquet as pq
+
+    from postcrash.plots import plt
+
+    runs: dict[str, tuple[dict, dict]] = {}
+    for scenario, lines in KIND_FIGURES.values():
+        for name, _, sets in lines:
+            folder = tmp / "kinds" / name
+            postcrash("run", scenario, "-o", folder, *[a for v in sets for a in ("--set", v)])
+            runs[name] = (pq.read_table(folder / "trajectory.parquet").to_pydict(),
+                          json.loads((folder / "metrics.json").read_text()))
+    numbers["kinds"] = {name: {k: m[k] for k in KIND_FIELDS} for name, (_, m) in runs.items()}
+    for figure, (scenario, lines) in KIND_FIGURES.items():
+        spin = scenario != CASE1
+        fig, (ax_e, ax_s) = plt.subplots(1, 2, figsize=(11, 3.6))
+        if not spin and figure != "none":
+            tr = runs["none"][0]
+            ax_e.plot(tr["t"], tr["lateral_error"], color="0.6", lw=1, label="none")
+        for name, label, _ in lines:
+            tr, m = runs[name]
+            when = m["time_to_recovery_s"]
+            verdict = f"recovered at {when:.2f} s" if m["recovered"] else "not recovered"
+            line, = ax_e.plot(tr["t"], tr["lateral_error"], label=f"{label}: {verdict}, "
+                              f"peak {m['peak_lateral_deviation_m']:.2f} m")
+            second = tr["wz"] if spin else [d * 57.29578 for d in tr["steer"]]
+            ax_s.plot(tr["t"], second, color=line.get_color(), label=label)
+            if m["recovered"]:
+                ax_e.axvline(when, color=line.get_color(), lw=0.8, ls=":")
+        if spin:  # the run without wheel brakes slides on for 100 m
+            ax_e.set_ylim(-6, 6)
+            title = "wheel brakes: a striker 1.5 m ahead of the CG (side_impact.toml)"
+        else:
+            title = f"control.kind = {figure!r}: the paper's Case 1"
+        ax_e.set(xlabel="t since the impact [s]", ylabel="lateral error e_y [m]", title=title)
+        ax_s.set(xlabel="t since the impact [s]",
+                 ylabel="yaw rate wz [rad/s]" if spin else "steering δ [deg]",
+                 title="yaw rate" if spin else "steering")
+        for ax in (ax_e, ax_s):
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(tmp / f"kind_{figure}.png", dpi=100)
+        plt.close(fig)
+        keep(tmp / f"kind_{figure}.png", f"controllers_kind_{figure}.png")
+
+
 def controllers(tmp: Path, numbers: dict) -> None:
     experiment = tmp / "controllers.toml"
     base = REPO / "scenarios" / "paper_case2_generalized.toml"
@@ -119,7 +189,8 @@ def groups(path: Path) -> dict:
             for g in summary["groups"]}
 
 
-STEPS = {"paper": paper, "sumo": sumo, "controllers": controllers, "side_impacts": side_impacts}
+STEPS = {"paper": paper, "kinds": kinds, "sumo": sumo, "controllers": controllers,
+         "side_impacts": side_impacts}
 
 
 def main() -> None:
