@@ -168,3 +168,49 @@ def test_troubleshooting_quotes_the_compile_message_as_printed():
     from postcrash.cli import _COMPILING
 
     assert _COMPILING in (REPO / "docs" / "troubleshooting.md").read_text(encoding="utf-8")
+
+
+LONGEST_PARAGRAPH = 120  # words: a paragraph or a bullet longer than this is split (STYLE.md)
+LIST_ITEM = re.compile(r"([-*+]|\d+\.)\s")
+
+
+def paragraphs(text: str) -> list[str]:
+    """The prose of a page: its paragraphs and its bullets (a list item with its continuation
+    lines is one), without code blocks, tables and headings."""
+    found: list[list[str]] = []
+    current: list[str] = []
+    fence = False
+
+    def close() -> None:
+        if current:
+            found.append(current.copy())
+            current.clear()
+
+    for line in text.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("```"):
+            fence = not fence
+            close()
+        elif fence:
+            continue
+        elif not stripped or stripped.startswith(("|", "#", "!!!", "<!--")):
+            close()
+        else:
+            if LIST_ITEM.match(stripped):
+                close()
+            current.append(stripped)
+    close()
+    return [" ".join(lines) for lines in found]
+
+
+def test_no_paragraph_or_bullet_is_over_120_words():
+    long = [f"{path.relative_to(REPO)}: {len(p.split())} words: {p[:60]}..."
+            for path in pages() for p in paragraphs(path.read_text(encoding="utf-8"))
+            if len(p.split()) > LONGEST_PARAGRAPH]
+    assert not long, (f"split these (a paragraph or a bullet is at most {LONGEST_PARAGRAPH} "
+                      "words):\n" + "\n".join(long))
+
+
+def test_a_bullet_is_one_with_its_continuation_lines_and_code_and_tables_are_not_prose():
+    text = "- a b\n  c d\n- e\n\n```python\nx y z\n```\n| t | u |\nf g\nh\n"
+    assert paragraphs(text) == ["- a b c d", "- e", "f g h"]
