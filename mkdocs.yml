@@ -60,19 +60,23 @@ validation:
     unrecognized_links: warn
 
 nav:
+  # The Diátaxis split: a tutorial, a page a task, the physics explained, the reference.
   - Home: index.md
-  - Getting started: getting-started.md
-  - Scenarios: scenarios.md
-  - SUMO: sumo.md
-  - highway-env: highway.md
-  - Controllers: controllers.md
-  - Tyres and actuator limits: tyres.md
-  - Impacts and multiple-event crashes: impacts.md
-  - Batch and Dask: batch.md
-  - The physics: physics.md
-  - Outputs: outputs.md
-  - Troubleshooting: troubleshooting.md
+  - Tutorial:
+      - Getting started: getting-started.md
+  - How-to guides:
+      - Scenarios: scenarios.md
+      - SUMO: sumo.md
+      - highway-env: highway.md
+      - Controllers: controllers.md
+      - Tyres and actuator limits: tyres.md
+      - Impacts and multiple-event crashes: impacts.md
+      - Batch and Dask: batch.md
+      - Troubleshooting: troubleshooting.md
+  - Explanation:
+      - The physics: physics.md
   - Reference:
+      - Outputs: outputs.md
       - Scenario keys: reference/scenario-keys.md
       - Experiment keys: reference/experiment-keys.md
       - Python API: reference/api.md
