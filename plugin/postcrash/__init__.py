@@ -6,8 +6,8 @@ from pathlib import Path
 
 # Modules no compiled function imports: editing them leaves the kernels' cache valid.
 _NOT_IN_KERNELS = {"sumo", "highway", "batch", "cli.py", "plots.py", "runner.py", "outputs.py",
-                   "scenario.py", "paper.py", "__main__.py", "errors.py", "contacts.py",
-                   "impact.py"}
+                   "scenario", "stepping.py", "hosts.py", "paper.py", "__main__.py", "errors.py",
+                   "contacts.py", "impact.py"}
 
 
 def _numba_cache_dir() -> None:
@@ -35,8 +35,12 @@ def _numba_cache_dir() -> None:
 
 _numba_cache_dir()
 
+from postcrash import hosts  # noqa: E402
 from postcrash.highway import register_envs  # noqa: E402
 
 __version__ = "0.1.0"
 
 register_envs()
+# Each host's checks of a scenario, imported when a scenario of its backend is validated.
+hosts.register("sumo", "postcrash.sumo.config:RULES")
+hosts.register("highway", "postcrash.highway.checks:RULES")

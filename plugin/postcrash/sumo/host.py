@@ -15,11 +15,8 @@ from types import ModuleType
 from traci.exceptions import FatalTraCIError
 
 from postcrash.errors import InputError
-from postcrash.scenario import (
-    DEFAULT_LATERAL_RESOLUTION_M,
-    DEFAULT_SEED,
-    Scenario,
-)
+from postcrash.scenario import Scenario
+from postcrash.sumo.config import DEFAULT_LATERAL_RESOLUTION_M, DEFAULT_SEED
 
 SSM_MEASURES = "TTC DRAC PET"
 

@@ -1,0 +1,128 @@
+"""`[control]`: the recovery controller (DESIGN §3.8), its kind and the paper's law's fields;
+also what drives a striker vehicle or a vehicle struck later."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from postcrash import control
+from postcrash.control import ControlSpec, RecoveryLaw
+from postcrash.scenario.base import NonNegative, Positive, Section, names
+
+TUNE_START = "paper-case2-generalized"  # tuned's starting point without a preset
+_LAW_FIELDS = ("k_dir", "a1_deg", "k1", "tau0", "tau1", "tau2", "tau3", "a_c", "tau_c1", "tau_c2")
+
+
+class ControlSection(Section):
+    """The recovery controller (DESIGN §3.8); the law's fields are the paper's (heuristic, and
+    tuned's starting point)."""
+
+    kind: Literal["heuristic", "none", "brake", "feedback", "tuned"] = Field(
+        "heuristic", description=(
+            "The controller: `heuristic` (the paper's law), `none`, `brake`, `feedback` (LQR)"
+            " or `tuned` (the paper's law tuned at the impact)."))
+    preset: str | None = Field(
+        None, description=(
+            "A Table 2 preset of the paper's law (`paper-case1-generalized`, `paper-"
+            'case1-reference`, `paper-case2-generalized`, `paper-case2-reference`); the '
+            'fields below override it.'))
+    k_dir: float | None = Field(
+        None, description="[-] K_dir, the steering direction (+1 or −1) of the paper's law.")
+    a1_deg: float | None = Field(
+        None, description="[deg] A1, the first steering pulse's amplitude.")
+    k1: float | None = Field(
+        None, description="[-] K1: the second pulse's amplitude is A2 = K1·A1.")
+    tau0: NonNegative | None = Field(
+        None, description='[s] τ0, start of the first steering pulse (τ0 < τ1 ≤ τ2 < τ3).')
+    tau1: NonNegative | None = Field(None, description='[s] τ1, end of the first steering pulse.')
+    tau2: NonNegative | None = Field(
+        None, description='[s] τ2, start of the second steering pulse.')
+    tau3: NonNegative | None = Field(None, description='[s] τ3, end of the second steering pulse.')
+    a_c: float | None = Field(None, description="[N] A_c, the tractive-force pulse's amplitude.")
+    tau_c1: NonNegative | None = Field(
+        None, description='[s] τc1, start of the force pulse (τc1 < τc2).')
+    tau_c2: NonNegative | None = Field(None, description='[s] τc2, end of the force pulse.')
+    f_i: float | None = Field(
+        None, description=(
+            '[N] F_i, the holding force; default K_d·vx0²/2, which holds vx0 at zero '
+            'steering.'))
+    feedforward: bool = Field(
+        True, description=(
+            "Heuristic: add the steady-state steering δ = κ·(L + K_us·vx²) for the path's "
+            'curvature (zero on a straight path).'))
+    rate_hz: Positive = Field(
+        100.0, description='[Hz] Closed-loop update rate (a whole number of sub-steps).')
+    max_steer_rad: Positive = Field(
+        0.5, description='[rad] Feedback: the steering angle it commands at most.')
+    max_steer_rate_rad_s: Positive = Field(
+        0.6, description=(
+            "[rad/s] Feedback: the steering rate it commands at most (0.6, a driver's "
+            'fastest).'))
+    brake_decel_mps2: Positive = Field(
+        6.0, description='[m/s²] Brake: the deceleration of the multi-collision brake.')
+    brake_until_mps: NonNegative = Field(
+        10.0 / 3.6, description='[m/s] Brake: released at this speed (10 km/h).')
+    design_model: Literal["generalized", "reference_3dof"] | None = Field(
+        None, description=(
+            "The model the feedback's gains and tuned's law are designed on (`generalized` or"
+            " `reference_3dof`); default the run's own."))
+    tune_budget: Annotated[int, Field(gt=0)] = Field(
+        1600, description='[runs] Tuned: model runs the differential-evolution search may take.')
+    tune_seed: Annotated[int, Field(ge=0)] = Field(
+        0, description="[-] Tuned: the search's random seed.")
+    tune_substep: Positive = Field(
+        0.01, description="[s] Tuned: the search's RK4 step (must divide `duration`).")
+
+    wheel_brakes: bool | None = Field(
+        None, description=(
+            "Each wheel braked on its own, as ESC does (DESIGN §3.10): the yaw rate and the "
+            "sideslip stabilised by braking one side harder. Default: on for `feedback` and "
+            "`brake`, off for the others (which cannot take it); `false` gives the runs "
+            "without it, bit for bit."))
+
+    @model_validator(mode="after")
+    def _complete_and_ordered(self) -> ControlSection:
+        if self.preset is not None and self.preset not in control.PRESETS:
+            raise ValueError(f"preset|{self.preset!r}|one of {names(control.PRESETS)}")
+        if self.wheel_brakes and self.kind not in control.WHEEL_BRAKING_KINDS:
+            raise ValueError(f"wheel_brakes|true|false for kind {self.kind!r} (the kinds that "
+                             f"brake single wheels: {', '.join(control.WHEEL_BRAKING_KINDS)})")
+        if self.kind in ("none", "brake", "feedback"):
+            return self
+        if self.kind == "tuned" and self.preset is None:
+            return self  # the search starts from TUNE_START
+        if self.preset is None:
+            missing = [k for k in _LAW_FIELDS if getattr(self, k) is None]
+            if missing:
+                raise ValueError(f"{missing[0]}|missing|a value, or a control preset")
+        law = self.law()
+        if not law.tau0 < law.tau1 <= law.tau2 < law.tau3:
+            raise ValueError(f"tau0|{law.tau0}, tau1 {law.tau1}, tau2 {law.tau2}, tau3 "
+                             f"{law.tau3}|tau0 < tau1 <= tau2 < tau3")
+        if not law.tau_c1 < law.tau_c2:
+            raise ValueError(f"tau_c1|{law.tau_c1}, tau_c2 {law.tau_c2}|tau_c1 < tau_c2")
+        return self
+
+    def law(self) -> RecoveryLaw:
+        """The paper's law of a "heuristic" or "none" section; tuned's starting point."""
+        if self.preset is not None:
+            base = control.PRESETS[self.preset]
+        else:
+            base = control.PRESETS[TUNE_START] if self.kind == "tuned" else RecoveryLaw()
+        overrides = {k: getattr(self, k) for k in (*_LAW_FIELDS, "f_i")
+                     if getattr(self, k) is not None}
+        kind = self.kind if self.kind in ("heuristic", "none") else "heuristic"
+        if kind != base.kind:
+            overrides["kind"] = kind
+        return base.with_overrides(**overrides) if overrides else base
+
+    def spec(self) -> ControlSpec:
+        return ControlSpec(
+            kind=self.kind, law=self.law(), feedforward=self.feedforward, rate_hz=self.rate_hz,
+            max_steer_rad=self.max_steer_rad, max_steer_rate_rad_s=self.max_steer_rate_rad_s,
+            brake_decel_mps2=self.brake_decel_mps2, brake_until_mps=self.brake_until_mps,
+            design_model=self.design_model, tune_budget=self.tune_budget,
+            tune_seed=self.tune_seed, tune_substep=self.tune_substep,
+            wheel_brakes=self.wheel_brakes)
