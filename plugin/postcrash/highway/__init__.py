@@ -4,7 +4,7 @@ observation, and ``postcrash/CollisionRecovery-v0``, both on the fast highway.""
 
 from __future__ import annotations
 
-ENV_ID = "postcrash/CollisionRecovery-v0"
+from postcrash.highway.defaults import ENV_ID
 
 
 def register_envs() -> None:

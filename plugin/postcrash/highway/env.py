@@ -17,38 +17,20 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium
 
+from postcrash.highway.defaults import BASE_ENV, DEFAULTS, ENV_ID, HIGHWAY_CONFIG
+
 if TYPE_CHECKING:
     from postcrash.highway.injection import CollisionInjection
     from postcrash.highway.observation import RecoveryObservation
-
-BASE_ENV = "highway-fast-v0"
-# highway-fast-v0's config for postcrash's highway.
-HIGHWAY_CONFIG = {
-    "lanes_count": 3,
-    "vehicles_count": 20,
-    "vehicles_density": 1.5,
-    "simulation_frequency": 10,  # [Hz] a whole number of 1 ms sub-steps a frame
-    "policy_frequency": 1,  # [Hz]
-    "initial_lane_id": 1,
-}
-# The wrapper's scene on it.
-HIGHWAY_SCENE = {"ego_speed": 30.0, "ego_clearance_m": 120.0}
-DEFAULTS = {
-    "duration": 20.0,
-    "collision": {"time": 5.0, "vy0": 20.0, "wz0": 0.0},
-    "control": {"kind": "heuristic", "preset": "paper-case1-generalized"},
-    "highway": HIGHWAY_SCENE,
-}
 
 
 def collision_recovery_env(config: dict | None = None, render_mode: str | None = None,
                            recovery_observation: bool = True,
                            **scenario: Any) -> CollisionInjection | RecoveryObservation:
     """The registered environment's entry point."""
-    # Imported here: the constants above serve the scenario's checks without highway-env's
-    # vehicles and postcrash's kernels.
+    # Imported here: registering the environment imports neither highway-env's vehicles nor
+    # postcrash's kernels.
     from postcrash.errors import InputError
-    from postcrash.highway import ENV_ID
     from postcrash.highway.injection import CollisionInjection
     from postcrash.highway.observation import RecoveryObservation
 

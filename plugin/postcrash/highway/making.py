@@ -16,9 +16,8 @@ from gymnasium.envs.registration import load_env_creator
 from gymnasium.error import DependencyNotInstalled
 
 from postcrash.errors import InputError
-from postcrash.highway import ENV_ID
-from postcrash.highway.env import BASE_ENV, HIGHWAY_CONFIG
-from postcrash.scenario import HIGHWAY_ENV_KEYS, HighwaySection
+from postcrash.highway.defaults import BASE_ENV, ENV_ID, HIGHWAY_CONFIG
+from postcrash.scenario.highway import HIGHWAY_ENV_KEYS, HighwaySection
 
 # Offered when no registered name is close to a mistyped one.
 WELL_KNOWN = ("highway-fast-v0", "highway-v0", "merge-v0", "roundabout-v0", "intersection-v0",

@@ -2,7 +2,7 @@
 ``postcrash video``.
 
 ``[highway] env`` picks the environment (default ``highway-fast-v0``, as postcrash's highway:
-``postcrash.highway.env``). Of the [highway] keys that are highway-env config keys
+``postcrash.highway.defaults``). Of the [highway] keys that are highway-env config keys
 (lanes_count, vehicles_count, vehicles_density, simulation_frequency, policy_frequency,
 initial_lane_id), an environment gets those its own config has; the others are dropped (a
 roundabout has no lanes_count), so one scenario runs on several environments with ``--set
@@ -19,7 +19,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-from postcrash.highway import env as fast_highway
+from postcrash.highway import defaults as fast_highway
 from postcrash.highway import making
 from postcrash.highway.injection import CollisionInjection, env_idle_action, injection
 from postcrash.scenario import HighwaySection, Scenario
