@@ -23,16 +23,22 @@ from typing import Any
 
 @dataclass(frozen=True)
 class HostRules:
-    """What a scenario's validation asks of its host; ``context`` is the validation's (what a
-    running host fixes: its step length, its frequencies)."""
+    """What a scenario's validation asks of its host. Each rule takes the scenario (or the
+    host's section) and the validation's ``context`` (what a running host fixes: its step
+    length, its frequencies).
 
-    # (the host's step a sub-step must divide, s; what it is, for an error), or None where the
-    # scenario has no step yet (an error of ``check``'s); called first: the step is checked.
+    Attributes:
+        step: The host's step a sub-step must divide, in s, and what it is (for an error), or
+            None where the scenario has no step yet (``check`` refuses that). Asked first,
+            before the schema's own checks: what the step comes from is checked here.
+        check: The host's checks of the whole scenario, after the schema's own.
+        in_effect: What the host's own section stands for in effect (SUMO: the config's
+            files, step, begin and end), asked by the section's validator; None: the section
+            is all there is.
+    """
+
     step: Callable[[Any, dict], tuple[float, str] | None]
-    # The host's checks of the whole scenario, after the schema's own.
     check: Callable[[Any, dict], None]
-    # What the host's own section stands for in effect (SUMO: the config's files and times),
-    # from its validator; None: the section is all there is.
     in_effect: Callable[[Any, dict], dict[str, Any]] | None = None
 
 
