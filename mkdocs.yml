@@ -18,6 +18,9 @@ theme:
 hooks:
   - docs/hooks.py
 
+extra_css:
+  - stylesheets/extra.css
+
 plugins:
   - search
   - mkdocstrings:
