@@ -13,7 +13,7 @@ from postcrash.cli import main
 from postcrash.optimal import solve
 from postcrash.optimal_model import body_rates
 from postcrash.paper import paper_scenario
-from postcrash.runner import TRAJECTORY_COLUMNS
+from postcrash.takeover import TRAJECTORY_COLUMNS
 from postcrash.vehicle import PRESETS
 
 from .conftest import REPO

@@ -31,9 +31,9 @@ from postcrash.control import ControlSpec
 from postcrash.metrics import as_record, recovery_metrics
 from postcrash.optimal_model import SMOOTH_MPS, body_rates, frenet_rates
 from postcrash.path import ReferencePath, wrap_angle
-from postcrash.runner import TRAJECTORY_COLUMNS, model_start, model_takeover
+from postcrash.runner import model_start, model_takeover
 from postcrash.scenario import Scenario
-from postcrash.takeover import Takeover
+from postcrash.takeover import TRAJECTORY_COLUMNS, Takeover
 
 # The grid: stage 1 takes the duration in NODES intervals growing geometrically from
 # FIRST_STEP_S (the impact's spin is fast, the drive after it slow: 20 s from 20 ms to 0.2 s);
@@ -352,7 +352,7 @@ class Oracle:
         return solution, tried
 
     def log(self, solution: Solution) -> dict[str, np.ndarray]:
-        """The solution as a run's trajectory (``runner.TRAJECTORY_COLUMNS``, every
+        """The solution as a run's trajectory (``takeover.TRAJECTORY_COLUMNS``, every
         log_interval from t = 0; on the path Y = 0, x the distance along it), the four wheel
         brakes' forces beside, with wheel brakes."""
         step = self.scenario.log_interval

@@ -16,8 +16,6 @@ from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario, model_impact
 from postcrash.takeover import EgoState, Takeover, resolve
 
-TRAJECTORY_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force",
-                      "lateral_error", "heading_error")
 STATUS_NO_IMPACT = "no_impact"
 
 
@@ -81,11 +79,6 @@ def model_takeover(scenario: Scenario) -> Takeover:
         tyres=scenario.model.tyres)
 
 
-def _columns(takeover: Takeover) -> dict[str, np.ndarray]:
-    trajectory = takeover.trajectory()
-    return {name: trajectory[name] for name in TRAJECTORY_COLUMNS}
-
-
 def run_scenario(scenario: Scenario, folder: Path | None = None,
                  source: str = "scenario", progress=None) -> RunResult:
     """Run a scenario. Host backends write their own outputs into ``folder`` as they run;
@@ -103,7 +96,7 @@ def run_scenario(scenario: Scenario, folder: Path | None = None,
     if struck is not None:
         metrics["impact"] = struck.record()
         collisions = [_model_collision(scenario, struck)]
-    return RunResult(scenario, metrics, _columns(takeover), control=takeover.control,
+    return RunResult(scenario, metrics, takeover.columns(), control=takeover.control,
                      collisions=collisions)
 
 
@@ -182,13 +175,13 @@ def _run_highway(scenario: Scenario, source: str) -> RunResult:
         env.close()
     if takeover is None:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT}, None)
-    ego = _columns(takeover)
+    ego = takeover.columns()
     # A striker vehicle's trajectory beside the ego's (trajectory_striker.parquet), and each
     # vehicle's struck (trajectory_vehicle_<n>.parquet).
-    trajectories = {"ego": ego, "striker": _columns(striker.takeover)} if striker else {}
+    trajectories = {"ego": ego, "striker": striker.takeover.columns()} if striker else {}
     if struck:
         trajectories = {"ego": ego, **trajectories}
-        trajectories.update({name: _columns(s.takeover) for name, s in struck.items()})
+        trajectories.update({name: s.takeover.columns() for name, s in struck.items()})
     return RunResult(scenario, info["recovery"], ego, trajectories, collisions=collisions)
 
 

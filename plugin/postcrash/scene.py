@@ -11,7 +11,7 @@ struck is taken over from that moment (``take_over``). The host's vehicles move 
 step's velocity between host steps (``HostBody.pose``).
 
 Host-agnostic: SUMO and highway-env give it their vehicles as ``HostBody`` and place what it
-drives after each step.
+drives after each step; what becomes of the vehicles it drives is ``driven.py``'s.
 """
 
 from __future__ import annotations
@@ -39,14 +39,6 @@ MERGE_S = 0.5
 # after its first (a car pushed on in a sustained contact is not in a crash pulse any more).
 PULSE_S = 0.2
 STANDARD_G = 9.80665  # m/s², for an acceleration in g
-# What becomes of a vehicle postcrash drove, at the end of its recovery (DESIGN §3.9).
-OUTCOME_HANDED_BACK = "handed_back"  # drivable: the host drives it again
-OUTCOME_STOPPED = "stopped_on_road"  # a wreck, held where it came to rest, on the road
-OUTCOME_LEFT_ROAD = "left_road"  # held where it came to rest, off the road
-OUTCOME_DRIVING = "driving"  # still postcrash's when the simulation ended
-# A vehicle not drivable at the end of its recovery is driven on until it is this slow, then
-# held as a wreck (its driver, or the multi-collision brake, stops it).
-AT_REST_MPS = 10.0 / 3.6
 
 
 @dataclass
@@ -496,12 +488,3 @@ def primary_record(imp: impact.Impact, spec, x: float, y: float, psi: float,
         spec.restitution, spec.contact_friction)
     return record
 
-
-def drivable_now(takeover: Takeover) -> bool:
-    """Past its window, a vehicle driven on is drivable once it is inside the recovery's
-    thresholds on its path (a run's ``recovered`` asks that they hold too)."""
-    st, th = takeover.state, takeover.thresholds
-    e_y, e_psi = takeover.reference.errors([st.x], [st.y], [st.psi])
-    return (abs(float(e_y[0])) <= th.lateral_error_m
-            and abs(float(e_psi[0])) <= math.radians(th.heading_error_deg)
-            and abs(st.wz) <= th.yaw_rate_rad_s and st.vx > 0.0)

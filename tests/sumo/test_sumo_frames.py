@@ -8,7 +8,7 @@ import pytest
 from postcrash.scenario import load_scenario
 from postcrash.sumo import host
 from postcrash.sumo.frames import from_sumo, to_sumo
-from postcrash.sumo.recovery import EgoRun
+from postcrash.sumo.vehicle import EgoRun
 
 from .conftest import write_scenario
 

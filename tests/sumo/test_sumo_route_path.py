@@ -10,9 +10,9 @@ import pytest
 from postcrash.scenario import read_toml, validate
 from postcrash.sumo import host
 from postcrash.sumo.frames import from_sumo
-from postcrash.sumo.recovery import PATH_MARGIN_M, STATUS_LEFT_ROAD
 from postcrash.sumo.route_path import BEHIND_M, RoutePath, route_path
 from postcrash.sumo.run import run_sumo
+from postcrash.sumo.vehicle import PATH_MARGIN_M, STATUS_LEFT_ROAD
 
 from ..conftest import SCENARIOS
 

@@ -59,6 +59,7 @@ from highway_env.road.road import Road
 from postcrash import impact
 from postcrash.contacts import CONTACT_MERGE_S, ContactLog
 from postcrash.control import ControlSpec, RecoveryLaw
+from postcrash.driven import STATUS_LEFT_ROAD, Crash, DrivenVehicle, takeover_for
 from postcrash.errors import InputError
 from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
@@ -73,24 +74,11 @@ from postcrash.scenario import (
     from_keywords,
     validate,
 )
-from postcrash.scene import (
-    AT_REST_MPS,
-    OUTCOME_DRIVING,
-    OUTCOME_HANDED_BACK,
-    OUTCOME_LEFT_ROAD,
-    OUTCOME_STOPPED,
-    Driven,
-    HostBody,
-    Scene,
-    drivable_now,
-    impacts_summary,
-    primary_record,
-)
+from postcrash.scene import HostBody, Scene, primary_record
 from postcrash.takeover import EgoState, Takeover
 from postcrash.vehicle import VehicleParams
 
 SOURCE = "postcrash.highway.CollisionInjection"
-STATUS_LEFT_ROAD = "left_road"
 TAKEOVER_COLOR = (230, 120, 0)  # the ego while postcrash drives it
 _LANE_SAMPLE_M = 1.0  # spacing of the points of a curved lane's reference polyline
 _PATH_BEHIND_M = 30.0  # the reference path starts this far behind the ego
@@ -217,6 +205,20 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self._lane_paths: dict[tuple, ReferencePath] = {}
         self.takeover: Takeover | None = None
 
+    @property
+    def striker(self) -> _Striker | None:
+        """A striker vehicle of the road, driven by postcrash from the impact on."""
+        return self.crash.striker
+
+    @property
+    def struck(self) -> dict[str, _Striker]:
+        """The road's vehicles taken over at a contact, by name."""
+        return self.crash.struck
+
+    @property
+    def scene(self) -> Scene:
+        return self.crash.scene
+
     # --- the episode ------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -242,13 +244,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self.env_crash_s: float | None = None  # when the environment's own crash froze the ego
         self.speed_before_impact: float | None = None
         self.impact: impact.Impact | None = None
-        self.striker: _Striker | None = None
         self.contacts = ContactLog()
-        c = self.scenario.contacts
-        self.scene = Scene(restitution=c.restitution, friction=c.friction,
-                           check_steps=max(1, round(0.01 / self.scenario.substep)),
-                           substep=self.scenario.substep)
-        self.struck: dict[str, _Striker] = {}  # the road's vehicles taken over at a contact
+        # The ego, a striker vehicle and the road's vehicles taken over at a contact.
+        self.crash = Crash.for_scenario(self.scenario)
         self._names = {id(v): f"vehicle_{i}" for i, v in enumerate(base.road.vehicles)}
         self.max_neighbour_decel_mps2 = 0.0
         self.status: str | None = None
@@ -406,6 +404,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
                                        EgoState(vx=vx, vy=vy, wz=wz, x=x, y=y, psi=psi),
                                        self.reference)
         ego.postcrash_takeover = self.takeover
+        self.crash.ego = DrivenVehicle(self._name(ego), self.takeover, ego.LENGTH, ego.WIDTH,
+                                       handback=False)
         if self.impact is not None:
             before = impact.Body(self._vehicle.m, self._vehicle.iz, 0.0, 0.0,
                                  self.speed_before_impact, 0.0, 0.0)
@@ -419,12 +419,8 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
 
     def _takeover(self, vehicle: VehicleParams, control: ControlSpec, start: EgoState,
                   reference: ReferencePath) -> Takeover:
-        sc = self.scenario
-        return Takeover(
-            vehicle=vehicle, model=sc.model.name, control=control, start=start,
-            substep=sc.substep, log_interval=sc.log_interval, duration=sc.duration,
-            reference=reference, thresholds=self._thresholds, min_speed=sc.model.min_speed,
-            tyres=sc.model.tyres)
+        return takeover_for(self.scenario, start, reference, vehicle=vehicle, control=control,
+                            thresholds=self._thresholds)
 
     # --- every contact an impact (DESIGN §3.9) ----------------------------------------------
 
@@ -433,20 +429,14 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         are resolved, the overlaps counted otherwise."""
         if not self.scenario.contacts.enabled or self.takeover is None:
             return len(self.contacts.contacts)
-        name = self._name(_highway_env(self.env).vehicle)
-        return sum(r["impact"] == "secondary" and name in (r["vehicle_a"], r["vehicle_b"])
-                   for r in self.scene.records)
+        return len(self.crash.secondary(self._name(_highway_env(self.env).vehicle)))
 
     def _name(self, vehicle) -> str:
         return self._names.setdefault(id(vehicle), f"vehicle_{len(self._names)}")
 
-    def _driven(self, base: AbstractEnv) -> list[tuple[str, Any, Takeover]]:
-        """The vehicles postcrash drives: the ego, a striker vehicle, those struck."""
-        found = [(self._name(base.vehicle), base.vehicle, self.takeover)]
-        if self.striker is not None and self.striker.driving:
-            found.append((self.striker.vehicle_id, self.striker.vehicle, self.striker.takeover))
-        found += [(name, s.vehicle, s.takeover) for name, s in self.struck.items() if s.driving]
-        return found
+    def _road_vehicle(self, driven: DrivenVehicle):
+        """The road's vehicle that postcrash drives as ``driven``."""
+        return _highway_env(self.env).vehicle if driven is self.crash.ego else driven.vehicle
 
     def _scene_frame(self, base: AbstractEnv, dt: float) -> None:
         """Before the road moves its vehicles: everything postcrash drives through the frame
@@ -454,18 +444,14 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         step then writes its pose."""
         if self.takeover is None or not self.scenario.contacts.enabled:
             return
-        for other in ([self.striker] if self.striker is not None else []) + [
-                *self.struck.values()]:
-            other.settle()
-        driven = self._driven(base)
-        self.scene.driven = {name: Driven(name, takeover, v.LENGTH, v.WIDTH)
-                             for name, v, takeover in driven}
-        ours = {id(v) for _, v, _ in driven}
+        driving = self.crash.settle()  # the ego (never handed back), a striker, those struck
+        driven = [self._road_vehicle(d) for d in driving]
+        ours = {id(v) for v in driven}
         radius = self.options.neighbour_radius
         hosts = []
         for v in base.road.vehicles:
             if id(v) in ours or not any(np.linalg.norm(v.position - d.position) <= radius
-                                        for _, d, _ in driven):
+                                        for d in driven):
                 continue
             x, y, psi = from_highway(*v.position, v.heading)
             speed = float(v.speed)
@@ -481,11 +467,12 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         now = base.steps * self.frame_s
         self._frame_vehicles = {self._name(v): v for v in base.road.vehicles}
         self._frame_base = base
-        self.scene.step(now, round(dt / self.scenario.substep), hosts, self._take_over)
-        for _, v, _ in self._driven(base):
-            v.postcrash_advanced = True
+        self.crash.step(now, dt, driving, hosts, self._take_over)
+        for d in self.crash.vehicles():
+            if d.driving:
+                self._road_vehicle(d).postcrash_advanced = True
 
-    def _take_over(self, body: HostBody, t: float, state: EgoState) -> Driven:
+    def _take_over(self, body: HostBody, t: float, state: EgoState) -> _Striker:
         """A vehicle of the road struck at time t: postcrash's from now on, from its state after
         the impulse, under ``contacts.control``, along its own lane and route (highway-env's
         crash handling would freeze it); a wreck or a car handed back struck again is taken
@@ -503,12 +490,11 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         run.impact_time_s = t
         if old is not None:
             run.earlier = [*old.earlier, old.metrics()]
-        self.struck[body.vid] = run
         vehicle.postcrash_held = False
         vehicle.__class__ = _recovering_vehicle(type(vehicle))
         vehicle.postcrash_takeover = takeover
         vehicle.color = TAKEOVER_COLOR
-        return Driven(body.vid, takeover, vehicle.LENGTH, vehicle.WIDTH)
+        return run
 
     # --- a striker (DESIGN §3.7) ------------------------------------------------------------------
 
@@ -587,9 +573,9 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         takeover = self._takeover(self._vehicle.with_overrides(m=b.mass, iz=b.iz),
                                   section.control.spec(), start, reference)
         index = next(i for i, v in enumerate(base.road.vehicles) if v is vehicle)
-        self.striker = _Striker(vehicle=vehicle, takeover=takeover, where=section.vehicle,
-                                vehicle_id=f"vehicle_{index}", lane_at_impact=tuple(lane),
-                                speed_before_mps=speed_before)
+        self.crash.striker = _Striker(vehicle=vehicle, takeover=takeover, where=section.vehicle,
+                                      vehicle_id=f"vehicle_{index}",
+                                      lane_at_impact=tuple(lane), speed_before_mps=speed_before)
         vehicle.__class__ = _recovering_vehicle(type(vehicle))
         vehicle.postcrash_takeover = takeover
         vehicle.color = TAKEOVER_COLOR
@@ -715,12 +701,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         if self.scenario.contacts.enabled:
             name = self._name(ego)
             record["vehicle"] = name  # the ego's name in collisions.parquet
-            record.update(impacts_summary(self.scene, name))
-            record["vehicles"] = [{**s.metrics(), "impact_time_s": s.impact_time_s}
-                                  for s in self.struck.values()]
-            secondary = [r for r in self.scene.records if r["impact"] == "secondary"
-                         and name in (r["vehicle_a"], r["vehicle_b"])]
-            record["secondary_collisions"] = len(secondary)
+            record.update(self.crash.summary(name))
         return plain(record)
 
     def collisions(self) -> list[dict[str, object]] | None:
@@ -728,46 +709,38 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         return list(self.scene.records) if self.scenario.contacts.enabled else None
 
 
-class _Striker:
-    """A striker vehicle of the road, driven by its own takeover from the impact on."""
+class _Striker(DrivenVehicle):
+    """A vehicle of the road postcrash drives (a striker, or one struck), by its own takeover
+    from its impact on."""
 
     def __init__(self, *, vehicle, takeover: Takeover, where: str, vehicle_id: str,
                  lane_at_impact: tuple, speed_before_mps: float) -> None:
+        super().__init__(vehicle_id, takeover, vehicle.LENGTH, vehicle.WIDTH)
         self.vehicle = vehicle
-        self.takeover = takeover
         self.where = where
         self.vehicle_id = vehicle_id
         self.lane_at_impact = lane_at_impact
         self.speed_before_mps = speed_before_mps
         self.contacts = ContactLog()
-        self.status: str | None = None
-        self.driving = True  # postcrash drives it (not handed back, not held as a wreck)
-        self.outcome: str | None = None
+        self.impact_time_s: float | None = None  # when the scene took it over
         self.earlier: list[dict[str, object]] = []  # its metrics before it was struck again
         self._impact_contact = True
         self._last_touch_s = 0.0
 
-    def settle(self) -> None:
-        """Before a frame, at the end of its recovery: a drivable vehicle is handed back to
-        highway-env (its own behaviour again); one that is not is driven on until it comes to
-        rest, then held there as a static obstacle, the road's traffic queueing behind it and
+    def hand_back(self) -> None:
+        """highway-env drives it again: its own behaviour."""
+        super().hand_back()
+        v = self.vehicle
+        v.postcrash_takeover = None
+        if hasattr(v, "target_lane_index"):  # a ControlledVehicle steers to this lane
+            v.target_lane_index = v.lane_index
+
+    def hold(self) -> None:
+        """A static obstacle where it came to rest, the road's traffic queueing behind it and
         changing lanes round it (DESIGN §3.9)."""
-        if not self.driving or not self.takeover.finished:
-            return
-        v, st = self.vehicle, self.takeover.state
-        if not hasattr(self, "_recovered_at_end"):
-            self._recovered_at_end = bool(self.takeover.metrics()["recovered"])
-        if self._recovered_at_end or drivable_now(self.takeover):
-            self.driving, self.outcome = False, OUTCOME_HANDED_BACK
-            v.postcrash_takeover = None
-            if hasattr(v, "target_lane_index"):  # a ControlledVehicle steers to this lane
-                v.target_lane_index = v.lane_index
-        elif math.hypot(st.vx, st.vy) <= AT_REST_MPS:
-            self.driving = False
-            self.outcome = OUTCOME_LEFT_ROAD if self.status == STATUS_LEFT_ROAD \
-                else OUTCOME_STOPPED
-            v.postcrash_held = True
-            v.speed = 0.0
+        super().hold()
+        self.vehicle.postcrash_held = True
+        self.vehicle.speed = 0.0
 
     def in_impact_contact(self, t: float, ego_pose: tuple) -> bool:
         """Whether the impact's own contact with the ego lasts at t: until the two have not
@@ -791,13 +764,15 @@ class _Striker:
             "length_m": v.LENGTH, "width_m": v.WIDTH,
             "speed_before_impact_mps": self.speed_before_mps,
             "lane_at_impact": list(self.lane_at_impact), "lane_at_end": list(v.lane_index),
-            "outcome": self.outcome or (
-                OUTCOME_LEFT_ROAD if self.status == STATUS_LEFT_ROAD else OUTCOME_DRIVING),
+            "outcome": self.final_outcome(),
             **self.contacts.record(),
         })
         if self.earlier:
             record["earlier"] = self.earlier
         return record
+
+    def vehicle_record(self) -> dict[str, object]:
+        return {**self.metrics(), "impact_time_s": self.impact_time_s}
 
 
 def _pose(vehicle) -> tuple[float, float, float, float, float]:
