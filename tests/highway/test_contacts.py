@@ -9,8 +9,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from postcrash.geometry import corners, penetration
-from postcrash.highway.injection import _pose
 from postcrash.highway.run import idle_action, make_env
+from postcrash.highway.vehicles import pose
 from postcrash.scenario import load_scenario
 from postcrash.scene import check, momentum
 
@@ -86,7 +86,7 @@ def test_a_wreck_is_held_as_a_static_obstacle_the_traffic_queues_behind():
         for v in road.vehicles:
             if v is wreck:
                 continue
-            touch = penetration(corners(*_pose(v)), corners(*_pose(wreck)))
+            touch = penetration(corners(*pose(v)), corners(*pose(wreck)))
             deepest = max(deepest, touch[0] if touch else 0.0)
             gap = held[0][0] - v.position[0]
             if 0.0 < gap < 60.0 and v.lane_index == held[2]:
