@@ -20,10 +20,12 @@ FENCE = re.compile(r"^```([^\n`]*)\n(.*?)^```[ \t]*$", re.S | re.M)
 TRACI_EXAMPLE = ("README.md", "## In your own TraCI loop")  # tests/sumo/test_sumo_attach.py
 HIGHWAY_EXAMPLE = ("README.md", "## In your own highway-env environment")  # tests/highway/...
 STRIKER_EXAMPLE = ("docs/highway.md", "## A striker from the road")  # tests/highway/test_readme
+HOST_EXAMPLE = ("docs/development.md", "## Writing a host")  # tests/test_host_interface.py
 RUN_BY_THEIR_OWN_TESTS = {
     TRACI_EXAMPLE: "tests/sumo/test_sumo_attach.py",
     HIGHWAY_EXAMPLE: "tests/highway/test_readme.py",
     STRIKER_EXAMPLE: "tests/highway/test_readme.py",
+    HOST_EXAMPLE: "tests/test_host_interface.py",
 }
 
 
