@@ -1,3 +1,4 @@
+# Over 500 lines: every model side by side, term by term, for numba to inline.
 """The single-track models, as pure functions of state, inputs and parameters.
 
 A model gives the body-frame accelerations (vx', vy', wz') from the body velocities, the

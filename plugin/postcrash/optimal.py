@@ -1,3 +1,4 @@
+# Over 500 lines: the NLP's grid, constraints, two solves and checks read as one.
 """The optimal-control oracle (DESIGN §3.11): the best any controller could do for an impact,
 on the scenario's own model, tyres, limits and actuators.
 

@@ -1,3 +1,4 @@
+# Over 500 lines: one figure, its artists and the frame loop that moves them.
 """A video of a SUMO run (``postcrash video`` on a SUMO scenario): a top-down animation of the
 run folder's FCD, the camera on the struck vehicle, from a few seconds before the impact to a
 little after postcrash hands it back.
