@@ -122,14 +122,14 @@ def test_the_plot_marks_postcrash_s_impacts_and_sumo_s_stay_in_its_files(impact_
     # The video marks the same secondary collisions of the ego.
     from pathlib import Path
 
-    from postcrash.sumo import video
+    from postcrash.sumo import footage
 
-    table = video._read_fcd(a / "fcd.parquet")
-    rotation = video._Rotation(video._ego_heading(table, a / "fcd.parquet", "ego", t0))
-    frames = video._Fcd(table, t0 - 1.0, t0 + scenario.duration, rotation,
-                        video.vtype_sizes([Path(p) for p in scenario.sumo.route_files]))
+    table = footage.read_fcd(a / "fcd.parquet")
+    rotation = footage.Rotation(footage.ego_heading(table, a / "fcd.parquet", "ego", t0))
+    frames = footage.Fcd(table, t0 - 1.0, t0 + scenario.duration, rotation,
+                         footage.vtype_sizes([Path(p) for p in scenario.sumo.route_files]))
     shown = [(round(k.time, 3), k.partner)
-             for k in video.secondary_contacts(a, frames, "ego", t0)]
+             for k in footage.secondary_contacts(a, frames, "ego", t0)]
     assert shown == [(round(r["time_s"], 3), r["vehicle_b"] if r["vehicle_a"] == "ego"
                       else r["vehicle_a"]) for r in rows
                      if "ego" in (r["vehicle_a"], r["vehicle_b"]) and r["impact"] == "secondary"]
