@@ -325,13 +325,15 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "batch":
         _say_if_compiling()
         from postcrash.batch import run_batch
-        from postcrash.batch.report import group_lines
+        from postcrash.batch.tables import group_lines, interval
 
         s = run_batch(args.experiment, args.output, args.workers, args.dask, args.resume,
                       args.overwrite)
         fraction = s["recovered_fraction"]
+        ci = s["intervals"]["recovered_fraction"]["ci95"]
         print(f"{s['runs']} runs ({s['errors']} errors), recovered "
               + (f"{fraction:.1%}" if fraction is not None else "-")
+              + (f" (95 % CI {interval(ci, 100.0, 1)} %)" if ci else "")
               + f", worst {s['worst_run_id']} -> {args.output}")
         for line in group_lines(s):
             print(f"  {line}")

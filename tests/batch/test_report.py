@@ -9,8 +9,9 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from postcrash.batch.report import figures, group_lines, percent, summary
+from postcrash.batch.report import figures, percent, summary
 from postcrash.batch.store import schema
+from postcrash.batch.tables import group_lines
 from postcrash.outputs import write_json
 
 from ..conftest import run_cli
@@ -105,7 +106,7 @@ def test_without_grid_keys_the_summary_is_the_overall_one():
     assert "groups" not in plain and TOP <= set(plain)
     assert summary(table, {}) == plain
     grouped = summary(table, GRID)
-    assert {k: v for k, v in grouped.items() if k != "groups"} == plain
+    assert {k: v for k, v in grouped.items() if k not in ("groups", "paired")} == plain
 
 
 def test_a_point_with_only_errors_and_a_table_without_steering_columns():
@@ -130,11 +131,13 @@ def test_the_summary_with_groups_is_valid_json(tmp_path):
 def test_a_terminal_line_a_group():
     result = summary(results(), GRID)
     lines = group_lines(result)
-    assert len(lines) == 6
+    assert len(lines) == 6 + len(result["paired"])
     g = result["groups"][4]
+    low, high = (100 * v for v in g["intervals"]["recovered_fraction"]["ci95"])
     assert lines[4] == (
         f"control.kind=heuristic, vehicle.preset=commonroad_bmw_320i: recovered "
-        f"{100 * g['recovered_fraction']:.1f} % ({g['recovered']} of {g['finished']}), "
+        f"{100 * g['recovered_fraction']:.1f} % ({g['recovered']} of {g['finished']}; "
+        f"95 % CI {low:.1f} to {high:.1f} %), "
         f"median time to recovery {g['time_to_recovery_s']['p50']:.1f} s; peak deviation "
         f"within half a lane {100 * g['peak_within']['half_lane']:.1f} %, a lane "
         f"{100 * g['peak_within']['lane']:.1f} %, the road {100 * g['peak_within']['road']:.1f} %"
@@ -272,5 +275,5 @@ def test_the_cli_prints_a_line_a_group(real):
     lines = stdout.splitlines()
     result = json.loads((folder / "summary.json").read_text())
     assert lines[1:] == [f"  {line}" for line in group_lines(result)]
-    assert lines[1].startswith("  control.kind=none: recovered 0.0 % (0 of 20), median time to "
-                               "recovery -")
+    assert lines[1].startswith("  control.kind=none: recovered 0.0 % (0 of 20; 95 % CI 0.0 to "
+                               "16.1 %), median time to recovery -")

@@ -11,6 +11,7 @@ from postcrash.batch.oracle import add_oracle
 from postcrash.batch.progress import Progress
 from postcrash.batch.report import figures, summary
 from postcrash.batch.store import ResultStore
+from postcrash.batch.tables import report_markdown
 from postcrash.errors import InputError
 from postcrash.outputs import write_json
 
@@ -25,7 +26,8 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
 
     Args:
         path: The experiment file (TOML).
-        target: The folder to write: ``results.parquet``, ``summary.json`` and the figures.
+        target: The folder to write: ``results.parquet``, ``summary.json``, ``report.md``
+            (the summary's tables with their intervals) and the figures.
         workers: numba threads (model backend) or worker processes (host backends), or the
             processes of a local Dask cluster.
         dask: A Dask scheduler's address (``tcp://HOST:PORT``), ``"local"`` for a
@@ -83,8 +85,10 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         table = add_oracle(table, experiment.spec.oracle, _scenario_of(experiment, plan),
                            store.results)
     grid = {k: d.grid for k, d in experiment.spec.vary.items() if d.grid is not None}
-    result = summary(table, grid)
+    result = summary(table, grid, experiment.spec.seed, experiment.spec.runs)
     write_json(target / "summary.json", result)
+    (target / "report.md").write_text(report_markdown(result, experiment.base.name),
+                                      encoding="utf-8")
     figures(table, experiment.keys, target, experiment.base.name, grid)
     return result
 

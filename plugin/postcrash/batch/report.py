@@ -24,6 +24,7 @@ import pyarrow.compute as pc  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from postcrash.batch import intervals  # noqa: E402
 from postcrash.batch.oracle import oracle_statistics  # noqa: E402
 
 Grid = Mapping[str, Sequence]  # each grid key's values, in the experiment file's order
@@ -73,10 +74,11 @@ def _at(table: pa.Table, point: Mapping) -> pa.ChunkedArray | pa.Array:
     return mask
 
 
-def _statistics(table: pa.Table) -> dict:
+def _statistics(table: pa.Table, seed: int = 0, label: str = "all") -> dict:
     finished = _finished(table)
     recovered = finished.filter(finished["recovered"])
     peak = _floats(finished, "peak_lateral_deviation_m")
+    within = _within(finished, peak)
     worst = int(np.argmax(peak)) if len(peak) else None
     statuses = pc.value_counts(table["status"]).to_pylist()
     # A run whose window cannot show the hold is neither (recovered null): out of the share.
@@ -91,7 +93,7 @@ def _statistics(table: pa.Table) -> dict:
         "recovered_fraction": recovered.num_rows / known if known else None,
         "time_to_recovery_s": _percentiles(_floats(recovered, "time_to_recovery_s")),
         "peak_lateral_deviation_m": _percentiles(peak),
-        "peak_within": _peak_within(finished, peak),
+        "peak_within": _peak_within(within, finished, peak),
         "worst_run_id": finished["run_id"][worst].as_py() if worst is not None else None,
         "worst_peak_lateral_deviation_m": float(peak[worst]) if worst is not None else None,
         "statuses": {s["values"]: s["counts"] for s in sorted(statuses,
@@ -106,6 +108,8 @@ def _statistics(table: pa.Table) -> dict:
             values = _floats(finished, name)
             values = values[np.isfinite(values)]
             result[name] = float(values.max()) if len(values) else None
+    flags = {k: v for k, v in within.items() if k != "lane_width_m"}
+    result["intervals"] = intervals.group_intervals(finished, flags, seed, label)
     return result
 
 
@@ -115,9 +119,9 @@ MODEL_LANE_WIDTH_M = 3.5
 _ROAD_LANES = 1.5
 
 
-def _peak_within(finished: pa.Table, peak: np.ndarray) -> dict:
-    """The shares of the runs whose peak lateral deviation stays within half a lane, a lane and
-    the road (DESIGN §4): the lane width a host gives (``lane_width_m``), the model backend's
+def _within(finished: pa.Table, peak: np.ndarray) -> dict[str, np.ndarray]:
+    """Whether each run's peak lateral deviation stays within half a lane, a lane and the road
+    (DESIGN §4): the lane width a host gives (``lane_width_m``), the model backend's
     otherwise; on a host's road, a run whose car left it did not stay within it."""
     if "lane_width_m" in finished.column_names:
         width = _floats(finished, "lane_width_m")
@@ -131,10 +135,17 @@ def _peak_within(finished: pa.Table, peak: np.ndarray) -> dict:
                             for o, s in zip(outcome, status, strict=True)])
     else:
         on_road = peak <= _ROAD_LANES * width
+    return {"half_lane": peak <= 0.5 * width, "lane": peak <= width, "road": on_road,
+            "lane_width_m": width}
+
+
+def _peak_within(within: dict[str, np.ndarray], finished: pa.Table, peak: np.ndarray) -> dict:
+    """The shares of ``_within``."""
     n = len(peak)
     share = (lambda ok: float(np.count_nonzero(ok)) / n) if n else (lambda ok: None)
-    return {"half_lane": share(peak <= 0.5 * width), "lane": share(peak <= width),
-            "road": share(on_road), "lane_width_m": float(np.median(width)) if n else None}
+    return {"half_lane": share(within["half_lane"]), "lane": share(within["lane"]),
+            "road": share(within["road"]),
+            "lane_width_m": float(np.median(within["lane_width_m"])) if n else None}
 
 
 def _impacts(finished: pa.Table) -> dict:
@@ -179,15 +190,23 @@ def _by_delta_v(table: pa.Table, edges: np.ndarray) -> list[dict]:
         here = (dv >= lo) & (dv < hi)
         n, k = int(here.sum()), int((here & ok).sum())
         bins.append({"delta_v_mps": [float(lo), float(hi)], "runs": n, "recovered": k,
-                     "recovered_fraction": k / n if n else None})
+                     "recovered_fraction": k / n if n else None,
+                     "recovered_fraction_ci95": intervals.wilson(k, n)})
     return bins
 
 
-def summary(table: pa.Table, grid: Grid | None = None) -> dict:
+def summary(table: pa.Table, grid: Grid | None = None, seed: int | None = None,
+            runs: int | None = None) -> dict:
     """The statistics of all runs; with grid keys also ``groups``: the same statistics at each
-    grid point, its keys' values under ``point``. Impacts from a striker add the recovered
-    runs by delta-V (``by_delta_v``, also a group's)."""
-    result = _statistics(table)
+    grid point, its keys' values under ``point``, and ``paired``: each two grid points that
+    differ in one key compared on the same draws. Impacts from a striker add the recovered
+    runs by delta-V (``by_delta_v``, also a group's). Every statistic has its interval under
+    ``intervals`` (``intervals.py``); the bootstrap's generators are seeded by ``seed`` (the
+    experiment's: by default the one in the run ids). ``runs``: the runs a grid point (by
+    default the table's rows over the grid points)."""
+    seed = intervals.experiment_seed(table) if seed is None else seed
+    result = _statistics(table, seed)
+    result["interval_methods"] = {**intervals.METHODS, "seed": seed}
     oracle = "oracle_status" in table.column_names
     if oracle:
         result["oracle"] = oracle_statistics(table)
@@ -197,9 +216,11 @@ def summary(table: pa.Table, grid: Grid | None = None) -> dict:
         result["by_delta_v"] = _by_delta_v(table, edges)
     if grid:
         result["groups"] = []
-        for point in grid_points(grid):
-            here = table.filter(_at(table, point))
-            group = {"point": point, **_statistics(here)}
+        points = grid_points(grid)
+        masks = [_at(table, p).to_numpy(zero_copy_only=False).astype(bool) for p in points]
+        for point, mask in zip(points, masks, strict=True):
+            here = table.filter(mask)
+            group = {"point": point, **_statistics(here, seed, point_label(point))}
             if oracle:
                 group["oracle"] = oracle_statistics(here)
             if edges is not None:
@@ -211,41 +232,14 @@ def summary(table: pa.Table, grid: Grid | None = None) -> dict:
             over = max(grid, key=lambda k: len(grid[k]))
             rest = {k: v for k, v in grid.items() if k != over}
             result["pooled"] = {"over": over, "groups": [
-                {"point": point, **_statistics(table.filter(_at(table, point)))}
+                {"point": point, **_statistics(table.filter(_at(table, point)), seed,
+                                               f"pooled|{point_label(point)}")}
                 for point in grid_points(rest)]}
+        runs = runs or table.num_rows // len(points)
+        if runs >= 2 and len(points) >= 2:
+            result["paired"] = intervals.paired(table, points, masks, runs, seed)
     return result
 
-
-def group_lines(result: dict) -> list[str]:
-    """One line a grid point of a summary, for a terminal; where every point is a single run,
-    one line a point of the other keys, pooled over the key of most values."""
-    lines, groups = [], result.get("groups", [])
-    if "pooled" in result:
-        lines.append(f"single runs, pooled over {result['pooled']['over']}:")
-        groups = result["pooled"]["groups"]
-    elif groups and all(g["runs"] <= 1 for g in groups):
-        return lines  # one key, a run a value: the total line says it all
-    for group in groups:
-        done, p50 = group["finished"], group["time_to_recovery_s"]["p50"]
-        text = f"{point_label(group['point'])}: recovered " + (
-            f"{percent(group['recovered'], done)} % ({group['recovered']} of {done})" if done
-            else "-")
-        text += ", median time to recovery " + (f"{p50:.1f} s" if p50 is not None else "-")
-        within = group["peak_within"]
-        if within["lane"] is not None:
-            text += (f"; peak deviation within half a lane {100 * within['half_lane']:.1f} %, a "
-                     f"lane {100 * within['lane']:.1f} %, the road {100 * within['road']:.1f} %")
-        if group["errors"]:
-            text += f", {group['errors']} error" + ("s" if group["errors"] > 1 else "")
-        if "oracle" in group:
-            o, share = group["oracle"], group["oracle"]["recovered_of_recoverable"]
-            gap = o["peak_minus_oracle_m"]["p50"]
-            text += (f"; of {o['recoverable']} recoverable impacts (oracle) recovered "
-                     + (f"{share:.1%}" if share is not None else "-")
-                     + ", peak deviation above the oracle's: median "
-                     + (f"{gap:.2f} m" if gap is not None else "-"))
-        lines.append(text)
-    return lines
 
 
 def _axis(column: pa.ChunkedArray) -> tuple[np.ndarray, list[str] | None]:

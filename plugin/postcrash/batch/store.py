@@ -77,7 +77,7 @@ def schema(key_types: dict[str, type]) -> pa.Schema:
 # What a batch writes into its folder: all postcrash deletes there on --overwrite.
 BATCH_ENTRIES = ("experiment.json", "parts", "runs", "results.parquet", "results.tmp",
                  "summary.json", "recovery_map.png", "recovered_fraction.png", "histograms.png",
-                 "recovery_by_delta_v.png", "multiple_events.png")
+                 "recovery_by_delta_v.png", "multiple_events.png", "report.md")
 
 
 def runs_done(folder: Path) -> int:
