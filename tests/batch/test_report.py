@@ -277,3 +277,36 @@ def test_the_cli_prints_a_line_a_group(real):
     assert lines[1:] == [f"  {line}" for line in group_lines(result)]
     assert lines[1].startswith("  control.kind=none: recovered 0.0 % (0 of 20; 95 % CI 0.0 to "
                                "16.1 %), median time to recovery -")
+
+
+def finite_or_null(value) -> bool:
+    if isinstance(value, dict):
+        return all(finite_or_null(v) for v in value.values())
+    if isinstance(value, list):
+        return all(finite_or_null(v) for v in value)
+    return not isinstance(value, float) or np.isfinite(value)
+
+
+def test_a_real_batch_gives_each_answer_its_interval_and_compares_on_the_same_draws(real):
+    folder, _ = real
+    result = json.loads((folder / "summary.json").read_text())
+    assert finite_or_null(result)
+    assert result["interval_methods"]["seed"] == 3
+    for group in result["groups"]:
+        rec = group["intervals"]["recovered_fraction"]
+        assert rec["estimate"] == group["recovered_fraction"] and rec["n"] == REAL_RUNS
+        low, high = rec["ci95"]
+        assert low <= rec["estimate"] <= high
+        peak = group["intervals"]["peak_lateral_deviation_m_median"]
+        assert peak["estimate"] == pytest.approx(group["peak_lateral_deviation_m"]["p50"])
+        assert peak["ci95"][0] <= peak["estimate"] <= peak["ci95"][1]
+    (c,) = result["paired"]
+    assert c["a"] == {"control.kind": "none"} and c["b"] == {"control.kind": "heuristic"}
+    assert c["pairs"] == REAL_RUNS and c["recovered"]["a_only"] == 0
+    heuristic = result["groups"][1]["recovered"]
+    assert c["recovered"]["b_only"] == heuristic  # "none" recovers no draw
+    assert c["recovered"]["difference"] == pytest.approx(heuristic / REAL_RUNS)
+    report = (folder / "report.md").read_text()
+    assert "## Paired, on the same draws (b − a)" in report
+    assert "| none | heuristic | 20 |" in report
+    assert "report.md" in json.loads((folder / ".postcrash.json").read_text())["files"]

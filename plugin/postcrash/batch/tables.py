@@ -4,6 +4,7 @@ draws)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from postcrash.batch.report import percent, point_label
@@ -24,34 +25,47 @@ PAIRED = (("recovered", "recovered [pp]"),
           ("peak_lateral_deviation_m", "peak lateral deviation [m]"))
 
 
-def number(value: float) -> str:
-    """Three significant digits, a true minus sign."""
-    return f"{value:.3g}".replace("-", "−")
+def decimals(value: float) -> int:
+    """The decimals that give ``value`` three significant digits (at most 4; 0 from 100)."""
+    if value == 0 or not math.isfinite(value):
+        return 2
+    return min(4, max(0, 2 - math.floor(math.log10(abs(value)))))
 
 
-def interval(ci: list[float] | None, scale: float = 1.0, digits: int | None = None) -> str:
+def number(value: float, digits: int) -> str:
+    """``value`` to ``digits`` decimals, with a true minus sign."""
+    return f"{value:.{digits}f}".replace("-", "−")
+
+
+def interval(ci: list[float] | None, scale: float = 1.0, digits: int = 1) -> str:
     if ci is None:
         return "-"
     low, high = (scale * v for v in ci)
-    if digits is None:
-        return f"{number(low)} to {number(high)}"
-    return f"{low:.{digits}f} to {high:.{digits}f}".replace("-", "−")
+    return f"{number(low, digits)} to {number(high, digits)}"
 
 
 def p_value(p: float | None) -> str:
-    return "-" if p is None else "<0.001" if p < 0.001 else f"{p:.2g}"
+    """Two significant digits (1.0, 0.12, 0.0070), below 0.001 as such."""
+    if p is None:
+        return "-"
+    if p < 0.001:
+        return "<0.001"
+    return f"{p:#.2g}".rstrip(".")
 
 
-def share_cell(entry: Mapping) -> str:
+def share_cell(entry: Mapping, runs: int) -> str:
+    """A share in per cent with its interval, its n where it is not the row's ``runs``."""
     if not entry["n"]:
         return "-"
-    return f"{percent(entry['k'], entry['n'])} ({interval(entry['ci95'], 100.0, 1)})"
+    n = f" [n = {entry['n']}]" if entry["n"] != runs else ""
+    return f"{percent(entry['k'], entry['n'])} ({interval(entry['ci95'], 100.0, 1)}){n}"
 
 
 def mean_cell(entry: Mapping) -> str:
     if entry["estimate"] is None:
         return "-"
-    return f"{number(entry['estimate'])} ({interval(entry['ci95'])})"
+    digits = decimals(entry["estimate"])
+    return f"{number(entry['estimate'], digits)} ({interval(entry['ci95'], 1.0, digits)})"
 
 
 def difference_cell(entry: Mapping, share: bool) -> str:
@@ -60,8 +74,10 @@ def difference_cell(entry: Mapping, share: bool) -> str:
     if share:
         d = 100.0 * entry["difference"]
         return f"{d:+.1f} ({interval(entry['ci95'], 100.0, 1)})".replace("-", "−")
-    d = number(entry["difference"])
-    return f"{'+' if entry['difference'] >= 0 else ''}{d} ({interval(entry['ci95'])})"
+    digits = decimals(entry["difference"])
+    sign = "+" if entry["difference"] >= 0 else ""
+    return (f"{sign}{number(entry['difference'], digits)} "
+            f"({interval(entry['ci95'], 1.0, digits)})")
 
 
 def group_lines(result: dict) -> list[str]:
@@ -142,7 +158,7 @@ def report_markdown(result: dict, title: str) -> str:
              f"{m['share']} interval, means and medians with the {m['mean_median']} "
              f"(seed {m['seed']}); n: the finished runs.", "", "## By grid point", ""]
     rows = [[*(str(g["point"].get(k, "all")) for k in keys), str(g["finished"]),
-             *(share_cell(g["intervals"][k]) for k, _ in shares),
+             *(share_cell(g["intervals"][k], g["finished"]) for k, _ in shares),
              *(mean_cell(g["intervals"][k]) for k, _ in means)] for g in groups]
     lines += _table([*keys, "n", *(h for _, h in shares), *(h for _, h in means)], rows,
                     len(keys))
