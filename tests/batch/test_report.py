@@ -310,3 +310,23 @@ def test_a_real_batch_gives_each_answer_its_interval_and_compares_on_the_same_dr
     assert "## Paired, on the same draws (b − a)" in report
     assert "| none | heuristic | 20 |" in report
     assert "report.md" in json.loads((folder / ".postcrash.json").read_text())["files"]
+
+
+def test_resuming_a_finished_batch_writes_its_summary_and_report_again(real, tmp_path):
+    """An older batch's folder (no report.md, none in its marker) gains them by --resume,
+    with the same numbers bit for bit."""
+    import shutil
+
+    folder = tmp_path / "old"
+    shutil.copytree(real[0], folder)
+    summary_before = (folder / "summary.json").read_bytes()
+    report_before = (folder / "report.md").read_bytes()
+    (folder / "report.md").unlink()
+    mark = json.loads((folder / ".postcrash.json").read_text())
+    mark["files"].remove("report.md")
+    (folder / ".postcrash.json").write_text(json.dumps(mark))
+    r = run_cli("batch", real[0].parent / "experiment.toml", "-o", folder, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert (folder / "summary.json").read_bytes() == summary_before
+    assert (folder / "report.md").read_bytes() == report_before
+    assert "report.md" in json.loads((folder / ".postcrash.json").read_text())["files"]

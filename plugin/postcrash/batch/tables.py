@@ -33,8 +33,9 @@ def decimals(value: float) -> int:
 
 
 def number(value: float, digits: int) -> str:
-    """``value`` to ``digits`` decimals, with a true minus sign."""
-    return f"{value:.{digits}f}".replace("-", "−")
+    """``value`` to ``digits`` decimals, with a true minus sign (none on a zero)."""
+    text = f"{value:.{digits}f}"
+    return text.lstrip("-") if float(text) == 0 else text.replace("-", "−")
 
 
 def interval(ci: list[float] | None, scale: float = 1.0, digits: int = 1) -> str:
