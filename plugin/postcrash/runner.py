@@ -80,12 +80,15 @@ def model_takeover(scenario: Scenario) -> Takeover:
 
 
 def run_scenario(scenario: Scenario, folder: Path | None = None,
-                 source: str = "scenario", progress=None) -> RunResult:
+                 source: str = "scenario", progress=None,
+                 warm_cache: Path | None = None, plot: bool = True) -> RunResult:
     """Run a scenario. Host backends write their own outputs into ``folder`` as they run;
     ``source`` names the scenario file in error messages; ``progress(t, duration, left_s)``
-    hears from a long model run."""
+    hears from a long model run; a SUMO run with ``warm_cache`` starts from the saved state of
+    its traffic at the impact, made once in that folder (sumo/warmup.py); ``plot`` false: no
+    ``run.png`` (a batch run whose folder is not kept)."""
     if scenario.backend == "sumo":
-        return _run_sumo(scenario, folder, source)
+        return _run_sumo(scenario, folder, source, warm_cache, plot)
     if scenario.backend == "highway":
         return _run_highway(scenario, source)
     takeover = model_takeover(scenario)
@@ -136,10 +139,11 @@ def _advance(takeover: Takeover, scenario: Scenario, progress) -> None:
         progress(takeover.t, scenario.duration, elapsed * (1.0 - done) / max(done, 1e-12))
 
 
-def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
+def _run_sumo(scenario: Scenario, folder: Path, source: str,
+              warm_cache: Path | None = None, plot: bool = True) -> RunResult:
     from postcrash.sumo.run import run_sumo
 
-    recoveries = run_sumo(scenario, folder, source)
+    recoveries = run_sumo(scenario, folder, source, warm_cache)
     if not recoveries:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT, "events": []}, None)
     events = [r.metrics() for r in recoveries]
@@ -155,6 +159,8 @@ def _run_sumo(scenario: Scenario, folder: Path, source: str) -> RunResult:
         if scenario.contacts.enabled else None
     result = RunResult(scenario, metrics, trajectories[recoveries[0].vehicle], trajectories,
                        collisions=collisions)
+    if not plot:
+        return result
     from postcrash.plots import plot_sumo_run
 
     plot_sumo_run(folder / "fcd.parquet", [r.run for r in recoveries], folder / "run.png",

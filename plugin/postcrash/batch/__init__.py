@@ -61,6 +61,8 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
               file=sys.stderr)
     model = experiment.base.backend == "model"
     keep = str(target / "runs") if experiment.spec.keep_runs and not model else None
+    # SUMO runs start from their traffic's saved state at the impact (sumo/warmup.py).
+    warm = str((target / "warmup").resolve()) if experiment.base.backend == "sumo" else None
     progress = Progress(len(plan), len(plan) - len(todo))
 
     def on_rows(rows: list[dict]) -> None:
@@ -77,10 +79,10 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     else:
         tasks = execute.tasks_for([experiment.item(r) for r in todo], size)
         if dask is not None:
-            fn = execute.work(model, str(path), base, keep, threads=1)
+            fn = execute.work(model, str(path), base, keep, threads=1, warm_cache=warm)
             execute.run_on_dask(tasks, fn, on_rows, dask, workers)
         else:
-            fn = execute.work(model, str(path), base, keep, None)
+            fn = execute.work(model, str(path), base, keep, None, warm_cache=warm)
             execute.run_in_pool(tasks, fn, on_rows, workers)
     table = store.merge()
     if experiment.spec.oracle != "none":

@@ -39,18 +39,19 @@ def tasks_for(items: list[Item], size: int) -> list[Task]:
 
 
 def work(model: bool, source: str, base: str, keep: str | None,
-         threads: int | None) -> Callable[[Task], list[dict]]:
+         threads: int | None, warm_cache: str | None = None) -> Callable[[Task], list[dict]]:
     if model:
         return partial(_model_task, source=source, base=base, threads=threads)
-    return partial(_host_task, source=source, base=base, keep=keep)
+    return partial(_host_task, source=source, base=base, keep=keep, warm_cache=warm_cache)
 
 
 def _model_task(task: Task, source: str, base: str, threads: int | None) -> list[dict]:
     return run_model_chunk(task.items, source, base, threads)
 
 
-def _host_task(task: Task, source: str, base: str, keep: str | None) -> list[dict]:
-    return [run_host_item(item, source, base, keep) for item in task.items]
+def _host_task(task: Task, source: str, base: str, keep: str | None,
+               warm_cache: str | None = None) -> list[dict]:
+    return [run_host_item(item, source, base, keep, warm_cache) for item in task.items]
 
 
 def run_model_pipelined(chunks: list[list], make_item, source: str, base: str, threads: int,

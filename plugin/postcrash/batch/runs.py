@@ -78,21 +78,28 @@ def _collisions(result) -> dict:
     return {"collisions_json": json.dumps(result.collisions, allow_nan=False)}
 
 
-def run_host_item(item: Item, source: str, base: str, keep: str | None) -> dict:
-    """One host-backend run (SUMO, highway-env) in this process; never raises."""
+def run_host_item(item: Item, source: str, base: str, keep: str | None,
+                  warm_cache: str | None = None) -> dict:
+    """One host-backend run (SUMO, highway-env) in this process; never raises. A SUMO run
+    starts from its traffic's saved state in ``sumo.warmup_cache``, or else ``warm_cache``."""
     index, run_id, data, values = item
     start = time.perf_counter()
     try:
         scenario = _scenario(data, f"{source} run {run_id}", base)
+        cache = None
+        if scenario.backend == "sumo" and warm_cache is not None:
+            cache = Path(scenario.sumo.warmup_cache or warm_cache)
         if keep is not None:
             folder = Path(keep) / run_id
             shutil.rmtree(folder, ignore_errors=True)
             folder.mkdir(parents=True)
-            result = run_scenario(scenario, folder, f"{source} run {run_id}")
+            result = run_scenario(scenario, folder, f"{source} run {run_id}",
+                                  warm_cache=cache)
             write_run(result, folder)
         else:
             with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
-                result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}")
+                result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}",
+                                      warm_cache=cache, plot=False)
         row = {**values, "index": index, "run_id": run_id, **_scalars(result.metrics),
                **_collisions(result), "error": None}
     except Exception as e:  # a run that raises is a result, not the batch's end

@@ -77,7 +77,9 @@ def schema(key_types: dict[str, type]) -> pa.Schema:
 # What a batch writes into its folder: all postcrash deletes there on --overwrite.
 BATCH_ENTRIES = ("experiment.json", "parts", "runs", "results.parquet", "results.tmp",
                  "summary.json", "recovery_map.png", "recovered_fraction.png", "histograms.png",
-                 "recovery_by_delta_v.png", "multiple_events.png", "report.md")
+                 "recovery_by_delta_v.png", "multiple_events.png", "report.md", "warmup")
+# What stays on --overwrite: SUMO's saved states, named by a hash of what they hold.
+KEPT_ENTRIES = ("warmup",)
 
 
 def runs_done(folder: Path) -> int:
@@ -119,6 +121,8 @@ class ResultStore:
                                  "one before an edit) done here: --overwrite starts again, or "
                                  "choose another folder")
             for name in (found or {}).get("files", []):
+                if name in KEPT_ENTRIES:
+                    continue
                 path = folder / name
                 if path.is_dir() and not path.is_symlink():
                     shutil.rmtree(path)

@@ -59,7 +59,25 @@ class SumoSection(Section):
             '[m] Vehicles this close to the ego are watched (gaps, decelerations, contacts).'))
     ssm_range: Positive = Field(
         50.0, description="[m] Range of the struck vehicle's SSM device (TTC).")
+    warmup: bool = Field(
+        False, description=(
+            "A batch run starts from SUMO's saved state of its traffic at the impact, "
+            "simulated once per network, routes, options, seed and impact time: about 9x "
+            "the runs per second, but with the sublane model not the cold run's results "
+            "([SUMO](../sumo.md#warm-up-once)). `postcrash run` always starts from SUMO's "
+            "start."))
+    warmup_cache: str | None = Field(
+        None, description=(
+            "A folder of saved states, relative to the scenario file, shared across "
+            "batches; default the batch folder's `warmup/`."))
     _effective: dict[str, Any] = PrivateAttr(default_factory=dict)
+
+    @field_validator("warmup_cache")
+    @classmethod
+    def _folder(cls, value: str | None, info: ValidationInfo) -> str | None:
+        if value is None:
+            return None
+        return str((Path((info.context or {}).get("base", ".")) / value).resolve())
 
     @field_validator("network", "routes", "config")
     @classmethod

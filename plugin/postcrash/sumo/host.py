@@ -131,7 +131,10 @@ def name_outputs_in(folder: Path) -> None:
         os.replace(tmp, path)
 
 
-def start(scenario: Scenario, folder: Path, watched: list[str], source: str) -> ModuleType:
+def start(scenario: Scenario, folder: Path, watched: list[str], source: str,
+          extra: list[str] = ()) -> ModuleType:
+    """SUMO started on the run's command line, ``extra`` options after it (a state to load,
+    say)."""
     s = scenario.sumo
     if s.gui:
         if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
@@ -143,6 +146,7 @@ def start(scenario: Scenario, folder: Path, watched: list[str], source: str) -> 
     else:
         import libsumo as sim
     cmd, notes = command(scenario, folder, watched, s.gui)
+    cmd += list(extra)
     try:
         sim.start(cmd)
     except (sim.TraCIException, FatalTraCIError) as e:

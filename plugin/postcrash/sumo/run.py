@@ -9,17 +9,25 @@ from pathlib import Path
 
 from postcrash.errors import InputError
 from postcrash.scenario import Scenario
-from postcrash.sumo import host
+from postcrash.sumo import host, warmup
 from postcrash.sumo.recovery import Recovery
 from postcrash.sumo.window import check_windows, end_named
 
 
-def run_sumo(scenario: Scenario, folder: Path, source: str) -> list[Recovery]:
+def run_sumo(scenario: Scenario, folder: Path, source: str,
+             warm_cache: Path | None = None) -> list[Recovery]:
     """Run the whole simulation, writing SUMO's outputs into ``folder``; the recoveries that
-    started, in the order of their impacts."""
+    started, in the order of their impacts. With ``warm_cache`` (and ``sumo.warmup``) the run
+    starts from the saved state of its traffic at its earliest impact (warmup.py): SUMO's
+    outputs then start there."""
     events = sorted(scenario.collisions(), key=lambda e: e.time)
     check_windows(scenario, scenario.sumo.end_s, scenario.sumo.step, end_named(scenario), source)
-    sim = host.start(scenario, folder, [e.vehicle for e in events], source)
+    watched = [e.vehicle for e in events]
+    state = None
+    if warm_cache is not None and scenario.sumo.warmup:
+        state = warmup.state_for(scenario, warm_cache, watched, source)
+    extra = [] if state is None else ["--load-state", str(state)]
+    sim = host.start(scenario, folder, watched, source, extra)
     recoveries = [Recovery(sim, scenario, e, source, scenario.sumo.route_files) for e in events]
     if scenario.sumo.end_s is not None:
         for recovery in recoveries:

@@ -1,0 +1,109 @@
+"""Benchmark of SUMO's warm-up once: ``postcrash batch`` of scenarios/experiments/
+multi_event.toml cut to ``--runs`` runs (a quarter a controller), every run from SUMO's start
+(``sumo.warmup = false``) and from its traffic's saved state, side by side on the same workers:
+wall time, runs per second and their ratio. With ``--compare``, each run's results row
+(every metric, its collisions) warm against cold.
+
+Run:  python scripts/bench_warmup.py [--runs 40] [--workers 2] [--keep] [--compare]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import tempfile
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from postcrash.batch import run_batch
+
+REPO = Path(__file__).resolve().parent.parent
+EXPERIMENT = REPO / "scenarios" / "experiments" / "multi_event.toml"
+BASE = REPO / "scenarios" / "sumo_multi_event.toml"
+CONTROLLERS = 4  # the experiment's control.kind grid
+
+
+def cut_experiment(folder: Path, runs: int, warmup: bool, keep: bool) -> Path:
+    """A copy of the experiment in ``folder``: ``runs`` runs in all, its base with
+    ``sumo.warmup`` set (the base's files by their absolute paths)."""
+    base = BASE.read_text().replace('"../networks/', f'"{REPO}/networks/')
+    base = base.replace("[sumo]\n", f"[sumo]\nwarmup = {str(warmup).lower()}\n", 1)
+    name = "warm" if warmup else "cold"
+    (folder / f"base_{name}.toml").write_text(base)
+    text = EXPERIMENT.read_text()
+    text = text.replace('base = "../sumo_multi_event.toml"', f'base = "base_{name}.toml"')
+    text = re.sub(r"^runs = \d+", f"runs = {max(1, runs // CONTROLLERS)}", text, flags=re.M)
+    if keep:
+        text = text.replace("[vary]", "keep_runs = true\n\n[vary]", 1)
+    path = folder / f"experiment_{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def timed(path: Path, target: Path, workers: int) -> tuple[float, int]:
+    start = time.perf_counter()
+    result = run_batch(path, target, workers=workers)
+    return time.perf_counter() - start, result.get("runs", 0) or _rows(target)
+
+
+def _rows(target: Path) -> int:
+    return pq.read_metadata(target / "results.parquet").num_rows
+
+
+def compare(cold: Path, warm: Path) -> dict:
+    """Each run's results row warm against cold (every metric and its collisions_json; not
+    ``wall_s``): how many runs differ, in which columns, the largest numeric difference."""
+    rows = {}
+    for name, target in (("cold", cold), ("warm", warm)):
+        table = pq.read_table(target / "results.parquet").drop_columns(["wall_s"])
+        rows[name] = {r["run_id"]: r for r in table.to_pylist()}
+    differing, columns, largest = [], set(), 0.0
+    for run_id, a in rows["cold"].items():
+        b = rows["warm"].get(run_id, {})
+        bad = []
+        for key, x in a.items():
+            y = b.get(key)
+            if isinstance(x, float) and isinstance(y, float):
+                largest = max(largest, abs(x - y))
+                if abs(x - y) > 1e-9:
+                    bad.append(key)
+            elif x != y:
+                bad.append(key)
+        if bad:
+            differing.append(run_id)
+            columns.update(bad)
+    return {"runs": len(rows["cold"]), "differing_runs": differing,
+            "differing_columns": sorted(columns), "largest_difference": largest}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=40)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--keep", action="store_true", help="keep_runs: run folders, FCD")
+    parser.add_argument("--compare", action="store_true")
+    parser.add_argument("-o", type=Path, default=None, help="folder (default: a temporary one)")
+    args = parser.parse_args()
+    folder = args.o or Path(tempfile.mkdtemp(prefix="bench-warmup-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    figures = {}
+    for warmup in (False, True):
+        name = "warm" if warmup else "cold"
+        path = cut_experiment(folder, args.runs, warmup, args.keep)
+        wall, _ = timed(path, folder / name, args.workers)
+        n = _rows(folder / name)
+        figures[name] = (wall, n)
+        print(f"{name}: {n} runs in {wall:.1f} s on {args.workers} workers, "
+              f"{n / wall:.3f} runs/s", flush=True)
+    (cold_s, n_cold), (warm_s, n_warm) = figures["cold"], figures["warm"]
+    print(f"warm / cold runs per second: {(n_warm / warm_s) / (n_cold / cold_s):.2f}x")
+    if args.compare:
+        print(json.dumps(compare(folder / "cold", folder / "warm"), indent=1))
+    print(f"folder: {folder}")
+
+
+if __name__ == "__main__":
+    main()
