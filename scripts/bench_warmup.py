@@ -19,6 +19,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from postcrash.batch import run_batch
+from postcrash.batch.store import TIMING_COLUMNS
 
 REPO = Path(__file__).resolve().parent.parent
 EXPERIMENT = REPO / "scenarios" / "experiments" / "multi_event.toml"
@@ -55,10 +56,10 @@ def _rows(target: Path) -> int:
 
 def compare(cold: Path, warm: Path) -> dict:
     """Each run's results row warm against cold (every metric and its collisions_json; not
-    ``wall_s``): how many runs differ, in which columns, the largest numeric difference."""
+    its timings): how many runs differ, in which columns, the largest numeric difference."""
     rows = {}
     for name, target in (("cold", cold), ("warm", warm)):
-        table = pq.read_table(target / "results.parquet").drop_columns(["wall_s"])
+        table = pq.read_table(target / "results.parquet").drop_columns(list(TIMING_COLUMNS))
         rows[name] = {r["run_id"]: r for r in table.to_pylist()}
     differing, columns, largest = [], set(), 0.0
     for run_id, a in rows["cold"].items():

@@ -17,12 +17,13 @@ drives after each step; what becomes of the vehicles it drives is ``driven.py``'
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from postcrash import impact
+from postcrash import costs, impact
 from postcrash.geometry import Polygon, corners, gap, penetration
 from postcrash.injury import mais3_risk
 from postcrash.takeover import EgoState, Takeover
@@ -228,6 +229,17 @@ class Scene:
         every contact on the way; ``take_over(host body, time, state after its impact)`` gives
         the driven vehicle a struck host's vehicle becomes. ``watched`` are host bodies
         checked against the host's others too (wrecks at rest: struck, they are taken over)."""
+        clock = costs.active
+        if clock is None:
+            self._step(now, n, hosts, take_over, watched)
+            return
+        start, kernel = time.perf_counter(), clock.kernel_s
+        self._step(now, n, hosts, take_over, watched)
+        clock.contacts_s += time.perf_counter() - start - (clock.kernel_s - kernel)
+
+    def _step(self, now: float, n: int, hosts: Iterable[HostBody],
+              take_over: Callable[[HostBody, float, EgoState], Driven],
+              watched: Iterable[HostBody]) -> None:
         h = self._substep()
         self._watched = {b.vid for b in watched}
         others = {b.vid: b for b in [*watched, *hosts] if b.vid not in self.driven}

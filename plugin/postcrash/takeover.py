@@ -8,10 +8,11 @@ the trajectory log and the recovery metrics against the reference path.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
-from postcrash import integrate, models
+from postcrash import costs, integrate, models
 from postcrash.control import ControlSpec, pack
 from postcrash.control import layout as L
 from postcrash.control.feedback import jacobian
@@ -170,9 +171,13 @@ class Takeover:
             self._k += n  # the run ended at the divergence: the vehicle stays where it was
             return self.state
         self._grow_log(self._rows + n // self._steps_per_log + 1)
+        clock = costs.active
+        start = time.perf_counter() if clock is not None else 0.0
         self._rows, first_kinematic, diverged = integrate.run_steps(
             self._state, self._k, n, self._h, self._model, self._params, self._control,
             self._cstate, self._path, self._min_speed, self._steps_per_log, self._log, self._rows)
+        if clock is not None:
+            clock.kernel_s += time.perf_counter() - start
         if self._first_kinematic < 0 and first_kinematic >= 0:
             self._first_kinematic = first_kinematic
         if diverged >= 0:

@@ -12,6 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from postcrash.batch.experiment import load_experiment
+from postcrash.batch.store import TIMING_COLUMNS
 from postcrash.paper import paper_scenario
 from postcrash.runner import run_scenario
 
@@ -30,7 +31,7 @@ IMPACTS = SCENARIOS / "experiments" / "impacts_case2.toml"
 
 
 def without_wall(folder):
-    return pq.read_table(folder / "results.parquet").drop(["wall_s"])
+    return pq.read_table(folder / "results.parquet").drop(list(TIMING_COLUMNS))
 
 
 @pytest.fixture(scope="module")

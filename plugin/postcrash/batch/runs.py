@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from postcrash import integrate
+from postcrash import costs, integrate
 from postcrash.control import N_CONTROL, N_CSTATE, pack
 from postcrash.errors import InputError
 from postcrash.metrics import Thresholds, recovery_metrics, verdict
@@ -89,19 +89,21 @@ def run_host_item(item: Item, source: str, base: str, keep: str | None,
         cache = None
         if scenario.backend == "sumo" and warm_cache is not None:
             cache = Path(scenario.sumo.warmup_cache or warm_cache)
-        if keep is not None:
-            folder = Path(keep) / run_id
-            shutil.rmtree(folder, ignore_errors=True)
-            folder.mkdir(parents=True)
-            result = run_scenario(scenario, folder, f"{source} run {run_id}",
-                                  warm_cache=cache)
-            write_run(result, folder)
-        else:
-            with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
-                result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}",
-                                      warm_cache=cache, plot=False)
+        with costs.measured() as clock:
+            if keep is not None:
+                folder = Path(keep) / run_id
+                shutil.rmtree(folder, ignore_errors=True)
+                folder.mkdir(parents=True)
+                result = run_scenario(scenario, folder, f"{source} run {run_id}",
+                                      warm_cache=cache, near_outputs=True)
+                write_run(result, folder)
+            else:
+                with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
+                    result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}",
+                                          warm_cache=cache, plot=False, near_outputs=True)
         row = {**values, "index": index, "run_id": run_id, **_scalars(result.metrics),
-               **_collisions(result), "error": None}
+               **_collisions(result), **clock.columns(scenario.backend == "sumo"),
+               "error": None}
     except Exception as e:  # a run that raises is a result, not the batch's end
         message = str(e) if isinstance(e, InputError) else traceback.format_exc(limit=3)
         return error_row(item, message.strip(), time.perf_counter() - start)
@@ -136,6 +138,7 @@ class Chunk:
     errors: list[dict]
     size: int
     start: float
+    kernel_s: float = 0.0  # the kernel's calls, all the chunk's runs
 
 
 def prepare_chunk(items: list[Item], source: str, base: str) -> Chunk:
@@ -193,6 +196,7 @@ def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
         import numba
 
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    start = time.perf_counter()
     for g in chunk.groups:
         states, steps, h, models, params, controls, cstates, path, min_speed, per_log = g.arrays
         g.out = np.empty((len(states), steps // per_log + 1, integrate.N_LOG))
@@ -200,6 +204,7 @@ def integrate_chunk(chunk: Chunk, threads: int | None = None) -> Chunk:
         g.diverged = np.empty(len(states), dtype=np.int64)
         integrate.integrate_batch(states, steps, h, models, params, controls, cstates, path,
                                   min_speed, per_log, g.out, g.first_kinematic, g.diverged)
+    chunk.kernel_s = time.perf_counter() - start
     return chunk
 
 
@@ -269,6 +274,9 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
                                             strict=True))
         g.out = None  # the logs are large; the rows are all that is kept
     wall = (time.perf_counter() - chunk.start) / max(chunk.size, 1)
+    kernel = chunk.kernel_s / max(chunk.size, 1)  # a run's share of the chunk's calls
     for row in rows:
         row["wall_s"] = row.get("wall_s") or wall
+        if row["status"] != STATUS_ERROR:
+            row["kernel_s"] = kernel
     return rows

@@ -63,7 +63,15 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),
     "wall_s": pa.float64(),
+    # Where the wall time went (postcrash.costs): SUMO, the kernel, the contacts, the rest of
+    # the SUMO adapter's step; null where a host has none (the model backend: the kernel only).
+    "sumo_s": pa.float64(),
+    "kernel_s": pa.float64(),
+    "contacts_s": pa.float64(),
+    "adapter_s": pa.float64(),
 }
+# The columns that differ from one execution of the same runs to another.
+TIMING_COLUMNS = ("wall_s", "sumo_s", "kernel_s", "contacts_s", "adapter_s")
 _ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string(), bool: pa.bool_()}
 
 

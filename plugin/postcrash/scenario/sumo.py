@@ -59,6 +59,11 @@ class SumoSection(Section):
             '[m] Vehicles this close to the ego are watched (gaps, decelerations, contacts).'))
     ssm_range: Positive = Field(
         50.0, description="[m] Range of the struck vehicle's SSM device (TTC).")
+    outputs_radius_m: Positive = Field(
+        100.0, description=(
+            "[m] In a batch, SUMO's FCD holds only the vehicles this close to a vehicle "
+            "postcrash drives, from the impact on (`postcrash run` writes every vehicle, "
+            "every step)."))
     warmup: bool = Field(
         False, description=(
             "A batch run starts from SUMO's saved state of its traffic at the impact, "

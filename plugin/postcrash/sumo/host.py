@@ -42,7 +42,7 @@ def netconvert(nodes: Path, edges: Path, output: Path) -> None:
 
 
 def command(scenario: Scenario, folder: Path, watched: list[str],
-            gui: bool) -> tuple[list[str], list[str]]:
+            gui: bool, near: list[str] = ()) -> tuple[list[str], list[str]]:
     """The SUMO command line of a run writing its outputs into ``folder``, and what postcrash
     added to the user's configuration (for ``sumo.log``).
 
@@ -51,7 +51,9 @@ def command(scenario: Scenario, folder: Path, watched: list[str],
     action (and the sublane model where asked). ``watched`` are the vehicles that may be
     struck: each carries an SSM device, whose range covers the vehicles around it. The command
     is the same with and without the impact, so a baseline and an impact run are the same
-    simulation up to the impact.
+    simulation up to the impact. With ``near`` (a batch run: the vehicles postcrash drives
+    from the impact) the FCD holds only them and the vehicles within ``sumo.outputs_radius_m``
+    of them, from the earliest impact on (SUMO's FCD device; it does not change the traffic).
     """
     s = scenario.sumo
     given = s.model_fields_set
@@ -80,6 +82,7 @@ def command(scenario: Scenario, folder: Path, watched: list[str],
         "--collision-output", str(folder / "collisions.xml"),
         "--fcd-output", str(folder / "fcd.parquet"),
         "--fcd-output.acceleration", "true",
+        *_near_fcd(scenario, near),
         "--device.ssm.explicit", ",".join(watched),
         "--device.ssm.measures", SSM_MEASURES,
         "--device.ssm.range", repr(s.ssm_range),
@@ -108,6 +111,17 @@ def command(scenario: Scenario, folder: Path, watched: list[str],
     return cmd, notes
 
 
+def _near_fcd(scenario: Scenario, near: list[str]) -> list[str]:
+    """SUMO's options for an FCD of only ``near`` and the vehicles within the radius of
+    them, from the earliest impact's step on; none for the full FCD."""
+    if not near:
+        return []
+    begin = min(e.time for e in scenario.collisions())
+    return ["--device.fcd.explicit", ",".join(near),
+            "--device.fcd.radius", repr(scenario.sumo.outputs_radius_m),
+            "--device.fcd.begin", repr(begin)]
+
+
 # SUMO heads each XML output with its options, the run folder's files among them.
 _HEADER_END = b"-->"
 _HEADER_BYTES = 1 << 16
@@ -132,9 +146,9 @@ def name_outputs_in(folder: Path) -> None:
 
 
 def start(scenario: Scenario, folder: Path, watched: list[str], source: str,
-          extra: list[str] = ()) -> ModuleType:
+          extra: list[str] = (), near: list[str] = ()) -> ModuleType:
     """SUMO started on the run's command line, ``extra`` options after it (a state to load,
-    say)."""
+    say); ``near``: the FCD of only these vehicles and those around them (``command``)."""
     s = scenario.sumo
     if s.gui:
         if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
@@ -145,7 +159,7 @@ def start(scenario: Scenario, folder: Path, watched: list[str], source: str,
         import traci as sim
     else:
         import libsumo as sim
-    cmd, notes = command(scenario, folder, watched, s.gui)
+    cmd, notes = command(scenario, folder, watched, s.gui, near)
     cmd += list(extra)
     try:
         sim.start(cmd)

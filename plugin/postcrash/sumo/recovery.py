@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import difflib
 import math
+import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import traci.constants as tc
 from traci import StepListener
 
-from postcrash import impact
+from postcrash import costs, impact
 from postcrash.driven import Crash
 from postcrash.errors import InputError
 from postcrash.impact import Impact
@@ -98,6 +99,16 @@ class Recovery(StepListener):
 
     def step(self, t: float = 0.0) -> bool:
         """After each ``simulationStep()``: whether to stay among the simulation's listeners."""
+        clock = costs.active
+        if clock is None:
+            return self._step()
+        start = time.perf_counter()
+        try:
+            return self._step()
+        finally:
+            clock.listeners_s += time.perf_counter() - start
+
+    def _step(self) -> bool:
         label = _label(self.sim, self._dt)
         if self._label is not None and label > self._label + 1.5 * self._dt and (
                 self.run is not None or label > self.time + 0.5 * self._dt):

@@ -4,9 +4,11 @@ own loop), and the simulation stepped to its end."""
 
 from __future__ import annotations
 
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from postcrash import costs
 from postcrash.errors import InputError
 from postcrash.scenario import Scenario
 from postcrash.sumo import host, warmup
@@ -15,11 +17,12 @@ from postcrash.sumo.window import check_windows, end_named
 
 
 def run_sumo(scenario: Scenario, folder: Path, source: str,
-             warm_cache: Path | None = None) -> list[Recovery]:
+             warm_cache: Path | None = None, near: bool = False) -> list[Recovery]:
     """Run the whole simulation, writing SUMO's outputs into ``folder``; the recoveries that
     started, in the order of their impacts. With ``warm_cache`` (and ``sumo.warmup``) the run
     starts from the saved state of its traffic at its earliest impact (warmup.py): SUMO's
-    outputs then start there."""
+    outputs then start there. ``near`` (a batch run): the FCD of only the vehicles around
+    those postcrash drives, from the impact on (host.command)."""
     events = sorted(scenario.collisions(), key=lambda e: e.time)
     check_windows(scenario, scenario.sumo.end_s, scenario.sumo.step, end_named(scenario), source)
     watched = [e.vehicle for e in events]
@@ -27,7 +30,15 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
     if warm_cache is not None and scenario.sumo.warmup:
         state = warmup.state_for(scenario, warm_cache, watched, source)
     extra = [] if state is None else ["--load-state", str(state)]
-    sim = host.start(scenario, folder, watched, source, extra)
+    # A vehicle struck at a contact later is in the FCD while it is within the radius of one
+    # of these and SUMO has it on a lane (SUMO 1.28 finds the vehicles around by their lanes).
+    driven = [*watched, *(e.striker.vehicle for e in events
+                          if e.striker is not None and e.striker.vehicle is not None)]
+    clock = costs.active
+    start = time.perf_counter()
+    sim = host.start(scenario, folder, watched, source, extra, near=driven if near else ())
+    if clock is not None:
+        clock.sumo_s += time.perf_counter() - start
     recoveries = [Recovery(sim, scenario, e, source, scenario.sumo.route_files) for e in events]
     if scenario.sumo.end_s is not None:
         for recovery in recoveries:
@@ -35,11 +46,14 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
     try:
         for recovery in recoveries:
             sim.addStepListener(recovery)
-        _step_to_the_end(sim, scenario)
+        _step_to_the_end(sim, scenario, clock)
     finally:
         for recovery in recoveries:
             recovery.close()
+        start = time.perf_counter()
         sim.close()
+        if clock is not None:
+            clock.sumo_s += time.perf_counter() - start
     host.name_outputs_in(folder)
     for recovery in recoveries:
         if not recovery.started:
@@ -50,11 +64,17 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
     return recoveries
 
 
-def _step_to_the_end(sim, scenario: Scenario) -> None:
-    """SUMO's own end: its end time, or when its routes are done."""
+def _step_to_the_end(sim, scenario: Scenario, clock: costs.Costs | None) -> None:
+    """SUMO's own end: its end time, or when its routes are done. With ``clock``, SUMO's
+    steps are timed (the step listeners, called inside ``simulationStep``, time themselves)."""
     dt, end = scenario.sumo.step, scenario.sumo.end_s
     while True:
-        sim.simulationStep()
+        if clock is None:
+            sim.simulationStep()
+        else:
+            start, listeners = time.perf_counter(), clock.listeners_s
+            sim.simulationStep()
+            clock.sumo_s += time.perf_counter() - start - (clock.listeners_s - listeners)
         label = sim.simulation.getTime() - dt
         if end is not None and label + dt >= end - 0.5 * dt:
             return
