@@ -1,3 +1,4 @@
+# Over 500 lines: the contact search, its impulses and their records share one scene.
 """Every contact is an impact (DESIGN §3.9): the vehicles postcrash drives, and the host's
 around them, found in contact when it happens and resolved by impulse and momentum.
 

@@ -1,4 +1,3 @@
-# Over 500 lines: the summary and its figures share one grouping of the table.
 """An experiment's summary and figures, from its results table (by columns: tens of thousands
 of rows).
 
