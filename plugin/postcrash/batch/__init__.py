@@ -13,7 +13,7 @@ from postcrash.batch.report import figures, summary
 from postcrash.batch.store import ResultStore
 from postcrash.batch.tables import report_markdown
 from postcrash.errors import InputError
-from postcrash.outputs import marker, write_json, write_marker
+from postcrash.outputs import write_json
 
 
 def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = None,
@@ -73,9 +73,7 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     if model and dask is None:
         # Runs are drawn and laid out chunk by chunk, in the pipeline.
         chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
-        if chunks:  # none left: a finished batch resumed writes its summary again
-            execute.run_model_pipelined(chunks, experiment.item, str(path), base, workers,
-                                        on_rows)
+        execute.run_model_pipelined(chunks, experiment.item, str(path), base, workers, on_rows)
     else:
         tasks = execute.tasks_for([experiment.item(r) for r in todo], size)
         if dask is not None:
@@ -91,10 +89,6 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     grid = {k: d.grid for k, d in experiment.spec.vary.items() if d.grid is not None}
     result = summary(table, grid, experiment.spec.seed, experiment.spec.runs)
     write_json(target / "summary.json", result)
-    # A folder of an older batch (one --resume finishes) lists no report.md in its marker yet.
-    listed = marker(target)["files"]
-    if "report.md" not in listed:
-        write_marker(target, "batch", [*listed, "report.md"])
     (target / "report.md").write_text(report_markdown(result, experiment.base.name),
                                       encoding="utf-8")
     figures(table, experiment.keys, target, experiment.base.name, grid)

@@ -63,8 +63,10 @@ def run_model_pipelined(chunks: list[list], make_item, source: str, base: str, t
         items = [make_item(run) for run in runs]
         return integrate_chunk(prepare_chunk(items, source, base), threads)
 
+    if not chunks:  # a finished batch resumed: nothing to run
+        return
     with ThreadPoolExecutor(max_workers=1) as ahead:
-        future = ahead.submit(prepare_and_integrate, chunks[0]) if chunks else None
+        future = ahead.submit(prepare_and_integrate, chunks[0])
         for following in [*chunks[1:], None]:
             chunk = future.result()
             future = ahead.submit(prepare_and_integrate, following) if following else None

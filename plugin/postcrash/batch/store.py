@@ -118,6 +118,11 @@ class ResultStore:
             if before["fingerprint"] != fingerprint:
                 raise InputError(f"{source}: --resume: {folder} holds another experiment (or "
                                  "this one was edited since); --overwrite starts again")
+            # A folder of an older postcrash lists fewer entries (no report.md): this one's too.
+            listed = found["files"]
+            if any(name not in listed for name in BATCH_ENTRIES):
+                write_marker(folder, "batch",
+                             [*listed, *(n for n in BATCH_ENTRIES if n not in listed)])
         else:
             done = runs_done(folder) if ours else 0
             if done and not overwrite:
