@@ -28,9 +28,14 @@ from postcrash.errors import InputError
 from postcrash.impact import Impact
 from postcrash.scenario import CollisionSection, Scenario
 from postcrash.scene import HostBody, Scene, primary_record
+from postcrash.sumo.blocking import is_blocker
 from postcrash.sumo.frames import from_sumo
 from postcrash.sumo.vehicle import EgoRun, cg_to_front
 from postcrash.takeover import EgoState
+
+# An impact record's key: how long the striking vehicle had the standing wreck it struck in
+# sight before (s), None where the struck body is no standing wreck.
+WRECK_IN_SIGHT = "wreck_in_sight_s"
 
 
 class Recovery(StepListener):
@@ -154,8 +159,10 @@ class Recovery(StepListener):
                 run.takeover.advance(self._dt)
         else:
             held = [run for run in self._runs() if run.held is not None and run.present]
+            first = len(self.scene.records)
             self.crash.step(label, self._dt, driving, self._hosts(label, driving + held),
                             self._take_over, wrecks=held)
+            _in_sight(self.scene.records[first:], {run.vid: run for run in held})
         if self.last_label is not None and label >= self.last_label - 0.5 * self._dt:
             return
         for run in self._runs():
@@ -172,8 +179,8 @@ class Recovery(StepListener):
         present = set(self.sim.vehicle.getIDList())
         for run in driving:
             for vid, v in run.neighbours.items():
-                if vid in ours or vid in seen or vid not in present:
-                    continue
+                if vid in ours or vid in seen or vid not in present or is_blocker(vid):
+                    continue  # a blocker stands in for a body postcrash has (blocking.py)
                 length, width = v[tc.VAR_LENGTH], v[tc.VAR_WIDTH]
                 x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
                 last = self._headings.get(vid)
@@ -251,9 +258,10 @@ class Recovery(StepListener):
 
     def _record_primary(self, label: float, x: float, y: float, psi: float,
                         ego: impact.Body, striker: str, length: float, width: float) -> None:
-        self.scene.impact(primary_record(self.impact, self.event.striker, x, y, psi, ego,
-                                         self.vehicle, striker, length, width), label,
-                          kind="primary")
+        record = primary_record(self.impact, self.event.striker, x, y, psi, ego,
+                                self.vehicle, striker, length, width)
+        record[WRECK_IN_SIGHT] = None
+        self.scene.impact(record, label, kind="primary")
 
     def close(self) -> None:
         """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
@@ -325,6 +333,16 @@ class Recovery(StepListener):
         return f"{where}; there is no such vehicle in {among}{hint}"
 
 
+
+
+def _in_sight(records: list[dict[str, object]], wrecks: dict[str, EgoRun]) -> None:
+    """Each new impact's ``wreck_in_sight_s``: on a standing wreck, how long the vehicle
+    striking it had it ahead in a lane it covers (blocking.Sight); None on any other body."""
+    for r in records:
+        a, b = r["vehicle_a"], r["vehicle_b"]
+        wreck, striker = (a, b) if a in wrecks else (b, a) if b in wrecks else (None, None)
+        r[WRECK_IN_SIGHT] = None if wreck is None else wrecks[wreck].sight.seconds(
+            striker, r["time_s"])
 
 
 def _label(sim, dt: float) -> float:

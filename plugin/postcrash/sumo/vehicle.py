@@ -22,8 +22,10 @@ from postcrash.driven import (
     DrivenVehicle,
     takeover_for,
 )
+from postcrash.geometry import corners
 from postcrash.path import ReferencePath
 from postcrash.scenario import CollisionSection, Scenario
+from postcrash.sumo.blocking import Blockers, Lane, Own, Sight, is_blocker
 from postcrash.sumo.frames import from_sumo, to_sumo
 from postcrash.sumo.route_path import route_path
 from postcrash.sumo.window import STATUS_TRUNCATED
@@ -56,6 +58,8 @@ class Neighbourhood:
         collisions.xml."""
         others = []
         for vid, v in neighbours.items():
+            if is_blocker(vid):
+                continue  # a wreck's stand-in on a lane it covers: no traffic (blocking.py)
             self.max_decel_mps2 = max(self.max_decel_mps2, -v[tc.VAR_ACCELERATION])
             length = v[tc.VAR_LENGTH]
             x, y, psi = from_sumo(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], 0.5 * length)
@@ -126,6 +130,8 @@ class EgoRun(DrivenVehicle):
         self.left_road_s: float | None = None  # s after its impact its CG left the road
         self._vx_before = start.vx  # the model's vx at the start of the step placed
         self._stop_pending = False
+        self._blockers: Blockers | None = None  # on the other lanes its body covers
+        self.sight = Sight(s.neighbour_radius)  # who has it ahead, while a wreck
 
     def ego_pose(self) -> tuple[float, float, float]:
         """The CG pose: the model's while it drives, SUMO's after the handback."""
@@ -150,6 +156,9 @@ class EgoRun(DrivenVehicle):
         self.neighbours = neighbours
         self.neighbourhood.observe(label, (*self.ego_pose(), self.length, self.width),
                                    neighbours)
+        if self.held is not None:
+            self.sight.observe(self.sim, label, list(neighbours),
+                               {self.vid, *self.blockers.ids})
         if self.driving:
             st = self.takeover.state
             if self._past_a_dead_end(st.x, st.y):
@@ -201,6 +210,26 @@ class EgoRun(DrivenVehicle):
         st = self.takeover.state
         return self.route.off_road(st.x, st.y, st.psi)
 
+    @property
+    def blockers(self) -> Blockers:
+        """Its blockers (blocking.py), on the lanes of the edges its path runs along."""
+        if self._blockers is None:
+            edges = dict.fromkeys(self.sim.lane.getEdgeID(lane) for lane in self.route.lanes
+                                  if not lane.startswith(":"))
+            lanes = [Lane.read(self.sim, f"{edge}_{i}") for edge in edges
+                     for i in range(self.sim.edge.getLaneNumber(edge))]
+            self._blockers = Blockers(self.sim, self.vid, lanes, self._traci_error)
+        return self._blockers
+
+    def _clear_blockers(self) -> None:
+        if self._blockers is not None:
+            self._blockers.clear()
+
+    def outline(self) -> list[tuple[float, float]]:
+        """Its rectangle where the model has it (world frame)."""
+        st = self.takeover.state
+        return corners(st.x, st.y, st.psi, self.length, self.width)
+
     def hold(self) -> None:
         """A wreck: held at its pose, at rest, for the rest of the simulation; SUMO's traffic
         sees a stopped vehicle."""
@@ -215,6 +244,7 @@ class EgoRun(DrivenVehicle):
         if self.held is None:
             return
         self.held = None
+        self._clear_blockers()
         try:
             if self.sim.vehicle.isStopped(self.vid):
                 self.sim.vehicle.resume(self.vid)
@@ -233,12 +263,17 @@ class EgoRun(DrivenVehicle):
                     # around a stop strategically, well before it (SUMO issue 18031).
                     self._stop_pending = False
                     lane = v.getLaneID(self.vid)
+                    own = None  # on no lane SUMO's traffic sees: blockers on every one
                     if lane and not lane.startswith(":"):
                         pos = v.getLanePosition(self.vid)
                         v.setStop(self.vid, v.getRoadID(self.vid), pos=pos,
                                   laneIndex=v.getLaneIndex(self.vid), duration=1e6,
                                   startPos=max(0.0, pos - 2.0))
                         v.setSpeed(self.vid, -1.0)
+                        own = Own(lane, pos, v.getLateralLanePosition(self.vid), self.length,
+                                  self.width)
+                    # The other lanes its body covers see it by its blockers.
+                    self.blockers.stop(self.outline(), own)
                 # Every step at its pose: a stop alone lets SUMO turn it along its lane.
                 v.moveToXY(self.vid, "", -1, xf, yf, angle, keepRoute=2)
                 v.setPreviousSpeed(self.vid, 0.0)
@@ -259,6 +294,12 @@ class EgoRun(DrivenVehicle):
                                               (st.vx - vx_before) / self.step_length)
         except self._traci_error:
             self._gone(STATUS_LEFT_NETWORK)
+            return
+        # Slower than the traffic of another lane its body covers: seen there too.
+        c, sn = math.cos(st.psi), math.sin(st.psi)
+        self.blockers.follow(self.impact_time + self.takeover.t, self.outline(),
+                             (st.vx * c - st.vy * sn, st.vx * sn + st.vy * c),
+                             self.sim.vehicle.getLaneID(self.vid))
 
     def hand_back(self) -> None:
         """SUMO drives again, in the lane the ego is in, from its speed."""
@@ -272,6 +313,7 @@ class EgoRun(DrivenVehicle):
         v.setSpeedMode(self.vid, self.speed_mode)
         v.setLaneChangeMode(self.vid, self.lane_change_mode)
         v.setSpeed(self.vid, -1.0)
+        self._clear_blockers()
         super().hand_back()
 
     def _gone(self, status: str) -> None:
@@ -280,6 +322,7 @@ class EgoRun(DrivenVehicle):
         self.driving = False
         self.held = None
         self.present = False
+        self._clear_blockers()
         if self.vid in self.sim.vehicle.getIDList():
             # Off the road it is out of the traffic: take it out of SUMO (and its subscription,
             # which SUMO would otherwise fail to serve next step).
@@ -292,6 +335,8 @@ class EgoRun(DrivenVehicle):
         """At the end of the simulation, before SUMO closes: the lane the ego ends in."""
         if self.final_lane is None and self.present:
             self.final_lane = self.sim.vehicle.getLaneID(self.vid)
+        if self._blockers is not None and not self._blockers.stopped:
+            self._blockers.clear()  # no longer moved with it: they would drive on alone
         if self.outcome is None:
             self.outcome = OUTCOME_DRIVING
 
