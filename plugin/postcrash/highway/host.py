@@ -22,6 +22,7 @@ from postcrash.control import ControlSpec
 from postcrash.driven import STATUS_LEFT_ROAD, Crash, DrivenVehicle, takeover_for
 from postcrash.errors import InputError
 from postcrash.highway.frames import from_highway
+from postcrash.highway.lanes import with_covering
 from postcrash.highway.paths import lane_path, on_road, route_path
 from postcrash.highway.striker import place_striker, striker_vehicle
 from postcrash.highway.vehicles import TAKEOVER_COLOR, RoadVehicle, pose, recovering_vehicle
@@ -62,6 +63,9 @@ class RoadHost:
         self._new_contacts = 0
         self._counted = 0
         self.agent_action = np.zeros(2)
+        # (vehicle, wreck) names: since when the wreck has been the vehicle's leader in a lane
+        # it covers (s, the episode's time), as the road's traffic sees it (lanes.py).
+        self._sight: dict[tuple[str, str], float] = {}
 
     @property
     def striker(self) -> RoadVehicle | None:
@@ -85,6 +89,15 @@ class RoadHost:
             self.env_crash_s = base.steps * self.frame_s  # it crashed in the frame before
         if self.takeover is None and c.enabled and base.steps == self.impact_frame:
             self._impact(base)
+        if self.takeover is not None:
+            base.road.postcrash_covering = self._covering()
+
+    def _covering(self) -> list:
+        """The road's vehicles postcrash drives or holds as wrecks: seen in every lane their
+        bodies cover (lanes.py)."""
+        vehicles = (self._road_vehicle(d) for d in self.crash.vehicles())
+        return [v for v in vehicles
+                if v.postcrash_held or v.postcrash_takeover is not None]
 
     def after_frame(self, base: AbstractEnv) -> None:
         if self.takeover is None:
@@ -127,6 +140,37 @@ class RoadHost:
         for run in self.struck.values():
             if run.driving and run.status is None and not on_road(base.road, run.vehicle):
                 run.status = STATUS_LEFT_ROAD
+        self._watch_wrecks(base, (base.steps + 1) * self.frame_s)
+
+    def _wrecks(self) -> dict[str, object]:
+        """The road's vehicles postcrash holds as wrecks now, by name."""
+        return {d.vid: d.vehicle for d in self.crash.vehicles()
+                if d is not self.crash.ego and d.vehicle.postcrash_held}
+
+    def _watch_wrecks(self, base: AbstractEnv, now: float) -> None:
+        """Which wreck each of the road's vehicles near one has ahead, in its lane or the lane
+        it changes to, and since when (``wreck_in_sight_s`` of an impact on it)."""
+        wrecks = self._wrecks()
+        if not wrecks:
+            self._sight = {}
+            return
+        held = {id(w): name for name, w in wrecks.items()}
+        radius = self.options.neighbour_radius
+        sight = {}
+        for v in base.road.vehicles:
+            if id(v) in held or not any(np.linalg.norm(v.position - w.position) <= radius
+                                        for w in wrecks.values()):
+                continue
+            lanes = {tuple(v.lane_index), tuple(getattr(v, "target_lane_index", v.lane_index))}
+            for lane_index in lanes:
+                # Whether its driver has it ahead, whatever the traffic's model makes of it.
+                lane = base.road.network.get_lane(lane_index)
+                front, _ = with_covering(lane, v, base.road.neighbour_vehicles(v, lane_index),
+                                         list(wrecks.values()))
+                if id(front) in held:
+                    key = (self._name(v), held[id(front)])
+                    sight[key] = self._sight.get(key, now)
+        self._sight = sight
 
     def _others(self, base: AbstractEnv, vehicle, exclude: set[int]) -> list[tuple]:
         """The vehicles within neighbour_radius of ``vehicle`` but those in ``exclude`` (ids),
@@ -194,13 +238,18 @@ class RoadHost:
         if self.takeover is None or not self.scenario.contacts.enabled:
             return
         driving = self.crash.settle()  # the ego (never handed back), a striker, those struck
+        # Wrecks are checked against the road's traffic too: a car that drives into one is an
+        # impact, and taken over.
+        wrecks = [d for d in self.crash.vehicles()
+                  if d is not self.crash.ego and not d.driving and d.vehicle.postcrash_held]
         driven = [self._road_vehicle(d) for d in driving]
-        ours = {id(v) for v in driven}
+        ours = {id(v) for v in driven} | {id(d.vehicle) for d in wrecks}
+        near = driven + [d.vehicle for d in wrecks]
         radius = self.options.neighbour_radius
         hosts = []
         for v in base.road.vehicles:
             if id(v) in ours or not any(np.linalg.norm(v.position - d.position) <= radius
-                                        for d in driven):
+                                        for d in near):
                 continue
             x, y, psi = from_highway(*v.position, v.heading)
             speed = float(v.speed)
@@ -216,10 +265,24 @@ class RoadHost:
         now = base.steps * self.frame_s
         self._frame_vehicles = {self._name(v): v for v in base.road.vehicles}
         self._frame_base = base
-        self.crash.step(now, dt, driving, hosts, self._take_over)
+        before = len(self.scene.records)
+        self.crash.step(now, dt, driving, hosts, self._take_over, wrecks=wrecks)
+        self._mark_wreck_impacts(self.scene.records[before:], {d.vid for d in wrecks})
         for d in self.crash.vehicles():
             if d.driving:
                 self._road_vehicle(d).postcrash_advanced = True
+
+    def _mark_wreck_impacts(self, records: list[dict[str, object]], wrecks: set[str]) -> None:
+        """An impact on a standing wreck: for how long its striker had had it ahead in a lane
+        it covers (``wreck_in_sight_s``; 0 if never, None for an impact on no wreck)."""
+        for record in records:
+            a, b = record["vehicle_a"], record["vehicle_b"]
+            wreck, striker = (a, b) if a in wrecks else (b, a) if b in wrecks else (None, None)
+            if wreck is None:
+                record["wreck_in_sight_s"] = None
+                continue
+            since = self._sight.get((striker, wreck))
+            record["wreck_in_sight_s"] = 0.0 if since is None else record["time_s"] - since
 
     def _take_over(self, body: HostBody, t: float, state: EgoState) -> RoadVehicle:
         """A vehicle of the road struck at time t: postcrash's from now on, from its state after
@@ -243,6 +306,29 @@ class RoadHost:
         vehicle.__class__ = recovering_vehicle(type(vehicle))
         vehicle.postcrash_takeover = takeover
         vehicle.color = TAKEOVER_COLOR
+        return run
+
+    def lay_wreck(self, vehicle, x: float, y: float, heading: float) -> RoadVehicle:
+        """A vehicle of the road made a wreck, at rest at (x, y, heading) in highway-env's
+        frame, from now to the end of the episode (a scene's obstacle, as a car struck and
+        held is): after the impact, when postcrash's scene runs."""
+        if self.takeover is None:
+            raise RuntimeError(f"{self._source}: a wreck is laid after the impact, at "
+                               f"{self.impact_frame * self.frame_s:g} s")
+        vehicle.position, vehicle.heading, vehicle.speed = np.array([x, y]), heading, 0.0
+        vehicle.on_state_update()
+        wx, wy, psi = from_highway(x, y, heading)
+        reference, _ = self._route_path(self.base, vehicle)
+        takeover = self._takeover(self._vehicle, self.scenario.contacts.control.spec(),
+                                  EgoState(vx=0.0, vy=0.0, wz=0.0, x=wx, y=wy, psi=psi),
+                                  reference)
+        name = self._name(vehicle)
+        run = RoadVehicle(vehicle=vehicle, takeover=takeover, where="struck", vehicle_id=name,
+                          lane_at_impact=tuple(vehicle.lane_index), speed_before_mps=0.0)
+        vehicle.__class__ = recovering_vehicle(type(vehicle))
+        vehicle.postcrash_takeover = takeover
+        self.struck[name] = run
+        run.hold()
         return run
 
     # --- a striker (DESIGN §3.7) ------------------------------------------------------------------
@@ -378,5 +464,8 @@ class RoadHost:
         return plain(record)
 
     def collisions(self) -> list[dict[str, object]] | None:
-        """Every impact of the episode, the first included (DESIGN §3.9)."""
-        return list(self.scene.records) if self.scenario.contacts.enabled else None
+        """Every impact of the episode, the first included (DESIGN §3.9), each with its
+        ``wreck_in_sight_s``."""
+        if not self.scenario.contacts.enabled:
+            return None
+        return [{**r, "wreck_in_sight_s": r.get("wreck_in_sight_s")} for r in self.scene.records]

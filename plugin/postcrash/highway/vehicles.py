@@ -13,6 +13,7 @@ from postcrash.contacts import CONTACT_MERGE_S, ContactLog
 from postcrash.driven import DrivenVehicle
 from postcrash.geometry import corners, overlap
 from postcrash.highway.frames import from_highway, to_highway
+from postcrash.highway.lanes import with_covering
 from postcrash.highway.road import FastRoad
 from postcrash.takeover import Takeover
 
@@ -140,8 +141,10 @@ def recovering_vehicle(cls: type) -> type:
 
 
 def recovering_road(cls: type) -> type:
-    """The road's class with the impact before a frame and the watch after it; a plain Road
-    gets the vectorized neighbour search too (FastRoad: the same answers, faster)."""
+    """The road's class with the impact before a frame and the watch after it, and the
+    vehicles postcrash holds or drives (``postcrash_covering``, the host's) seen in every lane
+    their bodies cover (lanes.py); a plain Road gets the vectorized neighbour search too
+    (FastRoad: the same answers, faster)."""
     if getattr(cls, "_postcrash_road", False):
         return cls
     if cls not in _ROAD_CLASSES:
@@ -156,8 +159,17 @@ def recovering_road(cls: type) -> type:
             super(recovering, self).step(dt)
             self.postcrash.after_frame(self.postcrash.base)
 
+        def neighbour_vehicles(self, vehicle, lane_index=None):
+            found = super(recovering, self).neighbour_vehicles(vehicle, lane_index)
+            lane_index = lane_index or vehicle.lane_index
+            if not self.postcrash_covering or not lane_index:
+                return found
+            return with_covering(self.network.get_lane(lane_index), vehicle, found,
+                                 self.postcrash_covering)
+
         recovering = type(f"Recovering{cls.__name__}", bases,
-                          {"act": act, "step": step, "_postcrash_road": True,
+                          {"act": act, "step": step, "neighbour_vehicles": neighbour_vehicles,
+                           "postcrash_covering": (), "_postcrash_road": True,
                            "__module__": __name__})
         _ROAD_CLASSES[cls] = recovering
     return _ROAD_CLASSES[cls]
