@@ -6,11 +6,20 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
+def __getattr__(name: str):
+    # ``plt``, pyplot on Agg, for figures drawn elsewhere (compare.py), imported on first use:
+    # this module's own figures skip pyplot and its tenth of a second.
+    if name == "plt":
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        return plt
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -20,17 +29,27 @@ class Curve:
     style: str = "-"
 
 
+def _figure(figsize: tuple[float, float], **subplots):
+    """A figure and its axes (``Figure.subplots``' arguments), drawn by Agg without pyplot: no
+    global figure to close."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(**subplots)
+
+
 def _save(fig, path: Path, description: str | None = None) -> None:
     """``description``: the PNG's own Description text (what a figure marks, for a reader
     that cannot see it)."""
     fig.tight_layout()
     fig.savefig(path, dpi=120, metadata={"Description": description} if description else None)
-    plt.close(fig)
 
 
 def plot_inputs(curves: Sequence[Curve], title: str, path: Path) -> None:
     """Fig. 2: steering angle δs and tractive force F_xt against time."""
-    fig, (ax_s, ax_f) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax_s, ax_f) = _figure((12, 4.5), nrows=1, ncols=2)
     for c in curves:
         t = c.trajectory["t"]
         ax_s.plot(t, np.degrees(c.trajectory["steer"]), c.style, label=c.label)
@@ -46,7 +65,7 @@ def plot_inputs(curves: Sequence[Curve], title: str, path: Path) -> None:
 
 def plot_states(curves: Sequence[Curve], title: str, path: Path) -> None:
     """Figs. 3 and 5: vx, vy, wz and ψ against time."""
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    fig, axes = _figure((12, 8), nrows=2, ncols=2)
     panels = [("vx", "(a) Longitudinal velocity vx", "vx [m/s]"),
               ("vy", "(b) Lateral velocity vy", "vy [m/s]"),
               ("wz", "(c) Angular velocity wz", "wz [rad/s]"),
@@ -63,7 +82,7 @@ def plot_states(curves: Sequence[Curve], title: str, path: Path) -> None:
 
 def plot_paths(curves: Sequence[Curve], title: str, path: Path) -> None:
     """Figs. 4 and 6: the X-Y path of the CG, with the desired path Y = 0."""
-    fig, ax = plt.subplots(figsize=(12, 4.5))
+    fig, ax = _figure((12, 4.5))
     x_max = max(float(c.trajectory["x"].max()) for c in curves)
     ax.plot([0.0, x_max], [0.0, 0.0], color="0.4", lw=0.8, ls=":", label="desired path Y = 0")
     for c in curves:
@@ -79,7 +98,7 @@ def plot_convergence(history: Sequence[float], cost_start: float, duration: floa
     """A tuning's search (``control.kind = "tuned"``): the best cost after each generation,
     against the starting law's cost. Below ``duration`` the run recovers and the cost is its
     time to recovery (s); above it, it does not."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = _figure((8, 4.5))
     generations = np.arange(1, len(history) + 1)
     ax.plot(generations, history, "o-", ms=3, label="best cost")
     ax.axhline(cost_start, color="C1", ls="--", label=f"starting law ({cost_start:.2f})")
@@ -108,18 +127,8 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str, radius_m: float 
     impacts: ``collisions`` (the rows of collisions.parquet, each at its contact point), or,
     where contacts are not resolved (None), each run's impact and the contacts it counted.
     SUMO's own collision warnings are not postcrash's contacts: they stay in collisions.xml."""
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
-
-    fcd = pq.read_table(fcd_path, columns=["timestep_time", "vehicle_id", "vehicle_x",
-                                           "vehicle_y"])
-    # A time step without vehicles is a row of nulls but for the time.
-    fcd = fcd.filter(pc.is_valid(fcd["vehicle_id"])).to_pydict()
-    t = np.asarray(fcd["timestep_time"], dtype=np.float64)
-    ids = np.asarray(fcd["vehicle_id"], dtype=object)
-    x = np.asarray(fcd["vehicle_x"], dtype=np.float64)
-    y = np.asarray(fcd["vehicle_y"], dtype=np.float64)
-    fig, ax = plt.subplots(figsize=(14, 4.5))
+    t, codes, names, x, y = _fcd_positions(fcd_path)
+    fig, ax = _figure((14, 4.5))
     first = runs[0]
     traj = first.takeover.trajectory()
     x_lo, x_hi = float(traj["x"].min()) - 60.0, float(traj["x"].max()) + 60.0
@@ -137,21 +146,18 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str, radius_m: float 
         tr = run.takeover.trajectory()
         t0, t1 = run.impact_time, run.impact_time + float(tr["t"][-1])
         window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
-        ego_rows = window & (ids == run.vid)
+        ego = names.index(run.vid) if run.vid in names else -1
+        ego_rows = window & (codes == ego)
         ego_t, ego_x, ego_y = t[ego_rows], x[ego_rows], y[ego_rows]
-        near: set[str] = set()
-        for vid in set(ids[window]) - {run.vid}:
-            rows = window & (ids == vid)
-            common = np.isin(t[rows], ego_t)
-            if not common.any():
-                continue
-            k = np.searchsorted(ego_t, t[rows][common])
-            d = np.hypot(x[rows][common] - ego_x[k], y[rows][common] - ego_y[k])
-            if d.min() <= radius_m:
-                near.add(vid)
+        # Every other vehicle's rows in a step the ego has, each beside the ego's row.
+        rows = np.flatnonzero(window & (codes != ego))
+        rows = rows[np.isin(t[rows], ego_t)]
+        k = np.searchsorted(ego_t, t[rows])
+        d = np.hypot(x[rows] - ego_x[k], y[rows] - ego_y[k])
+        near = {names[c] for c in np.unique(codes[rows[d <= radius_m]])}
         for vid in sorted(near):
-            rows = window & (ids == vid)
-            ax.plot(x[rows], y[rows], lw=0.8, alpha=0.7)
+            trace = window & (codes == names.index(vid))
+            ax.plot(x[trace], y[trace], lw=0.8, alpha=0.7)
         ax.plot(tr["x"], tr["y"], color="red", lw=2.0, label=f"{run.vid} (CG, postcrash)")
         if run.vid not in with_row:  # an impact given as the state after it (vy0, wz0)
             _mark_impact(ax, marked, tr["x"][0], tr["y"][0], "primary", run.vid, None,
@@ -167,6 +173,24 @@ def plot_sumo_run(fcd_path: Path, runs, path: Path, title: str, radius_m: float 
     ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{title}: top-down view, lanes and traces")
     ax.legend(fontsize=8, loc="upper right")
     _save(fig, path, "impacts marked: " + "; ".join(marked))
+
+
+def _fcd_positions(path: Path) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray,
+                                         np.ndarray]:
+    """The FCD's rows with a vehicle: time, the vehicle as an index into the names, x, y."""
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    # Read as a dictionary, the vehicle is a number to compare, not a string; the file is read
+    # whole (pq.read_table would import pyarrow.dataset and pandas for it).
+    table = pq.ParquetFile(path, read_dictionary=["vehicle_id"]).read(
+        columns=["timestep_time", "vehicle_id", "vehicle_x", "vehicle_y"])
+    # A time step without vehicles is a row of nulls but for the time.
+    table = table.filter(pc.is_valid(table["vehicle_id"])).unify_dictionaries().combine_chunks()
+    ids = table["vehicle_id"].chunk(0)
+    return (table["timestep_time"].to_numpy(), ids.indices.to_numpy(),
+            ids.dictionary.to_pylist(), table["vehicle_x"].to_numpy(),
+            table["vehicle_y"].to_numpy())
 
 
 def _mark_impact(ax, marked: list[str], x: float, y: float, kind: str, a: str,
@@ -190,7 +214,7 @@ def plot_optimal(optimum: dict[str, np.ndarray], controller: dict[str, np.ndarra
     """The optimal-control oracle's optimum beside the scenario's own controller: lateral
     error, yaw rate, steering, and the brakes (the four wheel brakes, or a negative axle force)
     against time."""
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
+    fig, axes = _figure((12, 8), nrows=2, ncols=2, sharex=True)
     (ax_ey, ax_wz), (ax_d, ax_b) = axes
     for tr, label, style in ((controller, controller_label, "--"), (optimum, "oracle", "-")):
         ax_ey.plot(tr["t"], tr["lateral_error"], style, label=label)
