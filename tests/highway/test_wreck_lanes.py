@@ -1,6 +1,6 @@
 """A wreck is seen in every lane it covers (DESIGN §3.9): a car at rest turned across the road
 blocks each lane its body reaches, and highway-env's traffic in each brakes for it or changes
-lanes."""
+lanes; and ``postcrash run`` steps on until every driven vehicle's window has ended."""
 
 import math
 
@@ -9,7 +9,7 @@ import numpy as np
 
 from postcrash.highway import vehicles
 from postcrash.highway.lanes import covers
-from postcrash.highway.run import idle_action, make_env
+from postcrash.highway.run import idle_action, make_env, run_episode
 from postcrash.scenario import load_scenario
 
 from ..conftest import SCENARIOS
@@ -83,3 +83,40 @@ def test_without_the_lanes_it_covers_the_left_lane_drives_into_it(monkeypatch):
     assert on_wreck and all(name in (r["vehicle_a"], r["vehicle_b"]) for r in on_wreck)
     assert max(r["wreck_in_sight_s"] for r in on_wreck) >= 2.0
     assert all(r["wreck_in_sight_s"] is None for r in collisions if r not in on_wreck)
+
+
+def test_postcrash_run_steps_on_until_every_window_has_ended():
+    """highway_multi_event: cars struck after the ego's impact are driven to the end of their
+    windows; the ego's own record is the one its episode ended with before."""
+    scenario = load_scenario(SCENARIOS / "highway_multi_event.toml")
+    env = make_env(scenario)
+    info = run_episode(env, scenario.highway.seed)
+    end_s = env.unwrapped.time
+    windows = [v["impact_time_s"] + scenario.duration for v in info["recovery"]["vehicles"]]
+    env.close()
+    assert max(windows) > scenario.collision.time + scenario.duration  # beyond the ego's
+    assert max(windows) <= end_s < max(windows) + 1.0  # to the policy step after the last
+    # The ego's episode alone: the same wrapper, not stepping on.
+    alone = make_env(scenario)
+    alone.step_on = False
+    own = run_episode(alone, scenario.highway.seed)["recovery"]
+    assert alone.unwrapped.time == scenario.collision.time + scenario.duration
+    alone.close()
+    run_level = {"striker", "vehicle", "impacts", "secondary_impacts", "impulses",
+                 "vehicles_involved", "max_delta_v_mps", "secondary_max_delta_v_mps",
+                 "expected_mais3_occupants", "peak_impact_accel_g", "max_penetration_m",
+                 "collisions", "vehicles", "secondary_collisions"}
+    ego = {k: v for k, v in info["recovery"].items() if k not in run_level}
+    assert ego == {k: v for k, v in own.items() if k not in run_level}
+
+
+def test_the_environments_duration_caps_the_stepping_on():
+    cap_s = 15.0
+    scenario = load_scenario(SCENARIOS / "highway_multi_event.toml",
+                             [f"highway.config={{duration={cap_s}}}"])
+    env = make_env(scenario)
+    info = run_episode(env, scenario.highway.seed)
+    assert env.unwrapped.time == cap_s
+    assert any(v["impact_time_s"] + scenario.duration > cap_s
+               for v in info["recovery"]["vehicles"])
+    env.close()

@@ -66,6 +66,8 @@ class RoadHost:
         # (vehicle, wreck) names: since when the wreck has been the vehicle's leader in a lane
         # it covers (s, the episode's time), as the road's traffic sees it (lanes.py).
         self._sight: dict[tuple[str, str], float] = {}
+        self._ego_record: dict[str, object] | None = None  # the ego's, at the end of its run
+        self.ego_left_road = False  # its status then
 
     @property
     def striker(self) -> RoadVehicle | None:
@@ -423,8 +425,38 @@ class RoadHost:
         collisions, self._new_contacts = self._new_contacts, 0
         return float(-0.5 * penalty - collisions)
 
+    # --- the end of the run ----------------------------------------------------------------------
+
+    def end_ego(self) -> None:
+        """The ego's recovery is over (its window, or it left the road): its record is kept as
+        it is now while the road steps on for the others (``windows_open``)."""
+        if self._ego_record is None:
+            self._ego_record = self._ego_metrics()
+            self.ego_left_road = self.status == STATUS_LEFT_ROAD
+
+    def windows_open(self, now: float, cap_s: float | None) -> bool:
+        """Whether a vehicle postcrash drives besides the ego is still inside its recovery's
+        window at the episode's time ``now``, and ``cap_s`` (the episode's own end) is ahead."""
+        if cap_s is not None and now >= cap_s - 0.5 * self.frame_s:
+            return False
+        return any(d.driving and not d.takeover.finished for d in self.crash.vehicles()
+                   if d is not self.crash.ego)
+
     def recovery_metrics(self) -> dict[str, object]:
-        """The takeover's metrics and the host's (DESIGN §4)."""
+        """The ego's record (DESIGN §4; as it was at the end of its recovery, once
+        ``end_ego``), a striker's, and the run's impacts."""
+        record = dict(self._ego_record) if self._ego_record is not None \
+            else self._ego_metrics()
+        if self.striker is not None:
+            record["striker"] = self.striker.metrics()
+        if self.scenario.contacts.enabled:
+            name = self._name(self.base.vehicle)
+            record["vehicle"] = name  # the ego's name in collisions.parquet
+            record.update(self.crash.summary(name))
+        return plain(record)
+
+    def _ego_metrics(self) -> dict[str, object]:
+        """The takeover's metrics and the host's (DESIGN §4), as they are now."""
         ego = self.base.vehicle
         record = self.takeover.metrics()
         if self.status is not None:
@@ -455,13 +487,7 @@ class RoadHost:
         })
         if self.impact is not None:
             record["impact"] = self.impact.record()
-        if self.striker is not None:
-            record["striker"] = self.striker.metrics()
-        if self.scenario.contacts.enabled:
-            name = self._name(ego)
-            record["vehicle"] = name  # the ego's name in collisions.parquet
-            record.update(self.crash.summary(name))
-        return plain(record)
+        return record
 
     def collisions(self) -> list[dict[str, object]] | None:
         """Every impact of the episode, the first included (DESIGN §3.9), each with its

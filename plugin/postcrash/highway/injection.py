@@ -116,10 +116,13 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         self._setup(from_keywords(keywords, SOURCE, **_frequencies(base)))
 
     @classmethod
-    def for_scenario(cls, env: gymnasium.Env, scenario: Scenario,
-                     source: str = "scenario") -> CollisionInjection:
+    def for_scenario(cls, env: gymnasium.Env, scenario: Scenario, source: str = "scenario",
+                     step_on: bool = False) -> CollisionInjection:
         """The wrapper for a loaded scenario (``postcrash run``), checked again against the
-        environment it wraps (its frequencies); errors name ``source``."""
+        environment it wraps (its frequencies); errors name ``source``. With ``step_on`` the
+        episode goes on past the ego's recovery until every vehicle postcrash drives has come
+        to the end of its window, or to the environment's own end (its config's ``duration``,
+        where it has one): the wrecks of a run are on its road."""
         # What the scenario sets (a default collision.vy0 beside a striker is not "both").
         data = scenario.model_dump(exclude_unset=True)
         data["highway"] = {k: v for k, v in (data.get("highway") or {}).items()
@@ -130,6 +133,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         gymnasium.utils.RecordConstructorArgs.__init__(self, **data)
         gymnasium.Wrapper.__init__(self, env)
         self._setup(checked, source)
+        self.step_on = step_on
         return self
 
     def _setup(self, scenario: Scenario, source: str = SOURCE) -> None:
@@ -169,6 +173,7 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
             self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._thresholds = scenario.metrics.thresholds()
         self.host: RoadHost | None = None  # the episode's, from each reset
+        self.step_on = False  # past the ego's end, until every driven vehicle's window ends
 
     def __getattr__(self, name: str):
         # The episode's state is its RoadHost's (host.py): the ego's takeover, a striker, the
@@ -216,9 +221,16 @@ class CollisionInjection(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArg
         if host.takeover is not None:
             reward = host.recovery_reward()
         # Neither the environment's own duration nor its ego's crash ends the episode (a
-        # baseline without the impact runs as long): the recovery's end does.
-        terminated = host.status == STATUS_LEFT_ROAD
-        truncated = base.steps >= self.end_frame and not terminated
+        # baseline without the impact runs as long): the recovery's end does, or stepping on,
+        # the end of every driven vehicle's window after it.
+        left_road = host.status == STATUS_LEFT_ROAD
+        ended = left_road or base.steps >= self.end_frame
+        if ended and self.step_on and host.takeover is not None:
+            host.end_ego()
+            ended = not host.windows_open(base.steps * self.frame_s, episode_end_s(base))
+            left_road = host.ego_left_road
+        terminated = ended and left_road
+        truncated = ended and not terminated
         info = {**info, "takeover": host.takeover is not None,
                 "secondary_collisions": host.secondary_count(),
                 "env_terminated": bool(env_terminated), "env_truncated": bool(env_truncated)}

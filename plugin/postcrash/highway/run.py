@@ -37,7 +37,10 @@ VIDEO_CONFIG = {"show_trajectories": True}
 
 def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict | None = None,
              source: str = "scenario") -> CollisionInjection:
-    """The scenario's environment, wrapped; ``source`` names the scenario in errors."""
+    """The scenario's environment, wrapped; ``source`` names the scenario in errors. Its
+    episode steps on past the ego's recovery until every vehicle postcrash drives has come to
+    the end of its window (or to the environment's own end, its config's ``duration``): a
+    run's wrecks are on its road (``CollisionInjection.for_scenario``)."""
     hw = highway_section(scenario)
     scene = fast_highway.HIGHWAY_SCENE if hw.env == fast_highway.BASE_ENV else {}
     unset = {key: value for key, value in scene.items() if getattr(hw, key) is None}
@@ -45,7 +48,7 @@ def make_env(scenario: Scenario, render_mode: str | None = None, overrides: dict
         scenario = scenario.model_copy(update={"highway": hw.model_copy(update=unset)})
     base = making.make(hw.env, source, config=making.env_config(hw, overrides),
                        render_mode=render_mode)
-    return CollisionInjection.for_scenario(base, scenario, source)
+    return CollisionInjection.for_scenario(base, scenario, source, step_on=True)
 
 
 def idle_action(env: gymnasium.Env):
