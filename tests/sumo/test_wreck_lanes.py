@@ -20,7 +20,7 @@ NETWORK = REPO / "networks" / "highway_3lane.net.xml"
 X = 500.0  # m, the wreck's CG along the motorway, on the marking between lanes 1 and 2
 MARKING_Y = -3.2  # m, lanes 1 and 2 (3.2 m wide) meet here
 BRAKED_MPS = 5.0  # m/s, from 25-36 m/s
-STANDS = (2.1, 59.0)  # s, the wreck stands alone; the blind car departs at 60 s
+STANDS = (4.1, 59.0)  # s, the wreck stands alone; the blind car departs at 60 s
 END = 80.0
 ROUTES = f"""<routes>
     <vType id="car" vClass="passenger" length="4.5" width="1.8" accel="2.6" decel="4.5"
@@ -54,8 +54,11 @@ def _run(folder, sublane: bool) -> dict:
     sim, v = libsumo, libsumo.vehicle
     # Facing north, its CG on the marking: 2.25 m of it in each lane, 1.8 m along the road.
     front = (X, MARKING_Y + 2.25, 0.0)
-    recovery = attach(sim, "ego", 1.0, duration=1.0, control={"kind": "brake"})
+    # Driven at rest through its 3 s window (blockers moving with it from 2 s on: slower than
+    # the traffic), then held: the moving blockers give way to stopped ones in one step.
+    recovery = attach(sim, "ego", 1.0, duration=3.0, control={"kind": "brake"})
     recovery.last_label = round(END - 0.1, 9)
+    blockers: dict[float, list[str]] = {}
     stopped_blockers: dict[float, list[str]] = {}
     try:
         while sim.simulation.getTime() < END - 1e-9:
@@ -69,8 +72,8 @@ def _run(folder, sublane: bool) -> dict:
                 v.setSpeed("late", 25.0)
             sim.simulationStep()
             t = round(sim.simulation.getTime() - 0.1, 1)
-            stopped_blockers[t] = sorted(b for b in v.getIDList()
-                                         if is_blocker(b) and v.isStopped(b))
+            blockers[t] = sorted(b for b in v.getIDList() if is_blocker(b))
+            stopped_blockers[t] = sorted(b for b in blockers[t] if v.isStopped(b))
     finally:
         recovery.close()
         sim.close()
@@ -80,7 +83,8 @@ def _run(folder, sublane: bool) -> dict:
         if vid is not None:
             rows[vid].append((fcd["timestep_time"][i], fcd["vehicle_x"][i],
                               fcd["vehicle_lane"][i], fcd["vehicle_speed"][i]))
-    return {"recovery": recovery, "rows": rows, "stopped_blockers": stopped_blockers}
+    return {"recovery": recovery, "rows": rows, "blockers": blockers,
+            "stopped_blockers": stopped_blockers}
 
 
 def _approaches(rows: dict) -> dict[str, dict[str, list[str]]]:
@@ -123,15 +127,24 @@ def test_both_lanes_stop_or_change_lanes_before_the_wreck(wreck_run):
         assert len(what["braked"]) + len(what["changed_lanes"]) >= 8, (lane, dict(what))
     recovery = wreck_run["recovery"]
     # Nothing struck it while it stood: the first impact on it is the blind car's.
-    assert [r["vehicle_b"] for r in recovery.collisions()] == ["late"]
+    assert recovery.collisions()[0]["vehicle_b"] == "late"
     # Blockers are no traffic: not in SUMO's FCD.
     assert not any(is_blocker(vid) for vid in wreck_run["rows"])
 
 
+def test_the_blockers_moving_with_it_give_way_to_stopped_ones_when_it_is_held(wreck_run):
+    moving, stopped = wreck_run["blockers"][3.5], wreck_run["stopped_blockers"][5.0]
+    assert moving and not set(moving) & set(wreck_run["stopped_blockers"][3.5])
+    # New ids: one added under the id of a blocker SUMO is removing crashes libsumo 1.28.
+    assert stopped and not set(stopped) & set(moving)
+
+
 def test_a_car_that_drives_into_it_says_how_long_it_saw_it(wreck_run):
     recovery = wreck_run["recovery"]
-    (hit,) = recovery.collisions()
+    hit, *later = recovery.collisions()
     assert hit["vehicle_a"] == "ego" and hit["vehicle_b"] == "late"
+    # Pushed on, the wreck may strike the queue beside it: no standing wreck in those.
+    assert all(r["wreck_in_sight_s"] is None for r in later)
     # It came within the wreck's 100 m at 68 s (25 m/s from 200 m); whatever stood between
     # hides the wreck till it is passed.
     assert 0.0 < hit["wreck_in_sight_s"] <= hit["time_s"] - 68.0 + 0.2
@@ -142,6 +155,8 @@ def test_a_car_that_drives_into_it_says_how_long_it_saw_it(wreck_run):
     assert not before.active and before.blockers.placed == {}
     stood = wreck_run["stopped_blockers"]
     # (the strike is in the step from 71.9 s: what stands after the steps before and after)
-    assert "postcrash.blocker.ego.main_1" in stood[71.8]
+    assert any(b.startswith("postcrash.blocker.ego.main_1.") for b in stood[71.8])
     assert stood[71.9] == []
-    assert after.held is not None and stood[END - 0.1] == sorted(after.blockers.ids)
+    assert after.held is not None and after.blockers.ids
+    assert [b for b in stood[END - 0.1] if b.startswith("postcrash.blocker.ego.")] == sorted(
+        after.blockers.ids)

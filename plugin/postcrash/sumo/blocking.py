@@ -15,6 +15,7 @@ back. ``Sight`` says how long each vehicle has had a wreck ahead in a lane it co
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -37,6 +38,7 @@ _SHORTEST_M = 0.1  # m, a blocker's least length
 _CLEAR_M = 0.05  # m between a wreck's SUMO body and the blocker behind it
 _STOP_S = 1e6  # a wreck's blockers stay for the rest of the simulation
 # SUMO's devices a blocker must not carry: it is no traffic.
+_SERIAL = itertools.count()
 _NO_DEVICES = ("fcd", "tripinfo", "ssm", "rerouting", "emissions", "battery")
 
 
@@ -271,13 +273,18 @@ class Blockers:
         v, lane = self.sim.vehicle, cover.lane
         bid = self.placed.get(lane.id)
         if bid is None:
-            bid = f"{BLOCKER_PREFIX}{self.vid}.{lane.id}"
+            # A new id each time: SUMO removes a vehicle at its next step, and one added under
+            # the id of a vehicle it is removing crashes it (libsumo 1.28).
+            bid = f"{BLOCKER_PREFIX}{self.vid}.{lane.id}.{next(_SERIAL)}"
             route = f"{BLOCKER_PREFIX}{lane.edge}"
             _ensure_type(self.sim)
             if route not in self.sim.route.getIDList():
                 self.sim.route.add(route, [lane.edge])
-            v.add(bid, route, typeID=BLOCKER_TYPE, departLane=str(lane.index),
-                  departPos=repr(cover.front_m), departSpeed="0")
+            try:
+                v.add(bid, route, typeID=BLOCKER_TYPE, departLane=str(lane.index),
+                      departPos=repr(cover.front_m), departSpeed="0")
+            except self._error:
+                return  # this lane is not to be had (SUMO says why in its log)
             v.setSpeedMode(bid, 0)
             v.setLaneChangeMode(bid, 0)
             self.placed[lane.id] = bid
