@@ -1,10 +1,13 @@
 """Benchmark of SUMO's warm-up once: ``postcrash batch`` of scenarios/experiments/
 multi_event.toml cut to ``--runs`` runs (a quarter a controller), every run from SUMO's start
-(``sumo.warmup = false``) and from its traffic's saved state, side by side on the same workers:
-wall time, runs per second and their ratio. With ``--compare``, each run's results row
-(every metric, its collisions) warm against cold.
+(``sumo.warmup = "cold"``), forked from a warm process (``"fork"``) and, with ``--modes``,
+from SUMO's saved state (``"state"``), side by side on the same workers: wall time, runs per
+second and their ratio to cold. With ``--compare``, each run's results row (every metric, its
+collisions) against the cold run's; with ``--keep`` too, every run's collisions.parquet and
+fcd.parquet rows from the impact on.
 
-Run:  python scripts/bench_warmup.py [--runs 40] [--workers 2] [--keep] [--compare]
+Run:  python scripts/bench_warmup.py [--runs 40] [--workers 2] [--modes cold,fork,state]
+          [--keep] [--compare]
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from postcrash.batch import run_batch
@@ -27,12 +31,12 @@ BASE = REPO / "scenarios" / "sumo_multi_event.toml"
 CONTROLLERS = 4  # the experiment's control.kind grid
 
 
-def cut_experiment(folder: Path, runs: int, warmup: bool, keep: bool) -> Path:
+def cut_experiment(folder: Path, runs: int, warmup: str, keep: bool) -> Path:
     """A copy of the experiment in ``folder``: ``runs`` runs in all, its base with
     ``sumo.warmup`` set (the base's files by their absolute paths)."""
     base = BASE.read_text().replace('"../networks/', f'"{REPO}/networks/')
-    base = base.replace("[sumo]\n", f"[sumo]\nwarmup = {str(warmup).lower()}\n", 1)
-    name = "warm" if warmup else "cold"
+    base = base.replace("[sumo]\n", f'[sumo]\nwarmup = "{warmup}"\n', 1)
+    name = warmup
     (folder / f"base_{name}.toml").write_text(base)
     text = EXPERIMENT.read_text()
     text = text.replace('base = "../sumo_multi_event.toml"', f'base = "base_{name}.toml"')
@@ -56,7 +60,9 @@ def _rows(target: Path) -> int:
 
 def compare(cold: Path, warm: Path) -> dict:
     """Each run's results row warm against cold (every metric and its collisions_json; not
-    its timings): how many runs differ, in which columns, the largest numeric difference."""
+    its timings): how many runs differ, in which columns, the largest numeric difference;
+    where the run folders were kept, their collisions.parquet and fcd.parquet from the
+    impact on."""
     rows = {}
     for name, target in (("cold", cold), ("warm", warm)):
         table = pq.read_table(target / "results.parquet").drop_columns(list(TIMING_COLUMNS))
@@ -73,6 +79,15 @@ def compare(cold: Path, warm: Path) -> dict:
                     bad.append(key)
             elif x != y:
                 bad.append(key)
+        for table in ("collisions.parquet", "fcd.parquet"):
+            a_path, b_path = cold / "runs" / run_id / table, warm / "runs" / run_id / table
+            if a_path.exists() or b_path.exists():
+                difference = _table_difference(a_path, b_path, rows["cold"][run_id]["time"]
+                                               if "time" in a else None)
+                if difference is None or difference > 1e-9:
+                    bad.append(table)
+                else:
+                    largest = max(largest, difference)
         if bad:
             differing.append(run_id)
             columns.update(bad)
@@ -80,29 +95,54 @@ def compare(cold: Path, warm: Path) -> dict:
             "differing_columns": sorted(columns), "largest_difference": largest}
 
 
+def _table_difference(a: Path, b: Path, since: float | None) -> float | None:
+    """The largest difference of two tables' numeric cells from ``since`` on (a ``time``
+    column), None if their rows or other cells differ."""
+    if not (a.exists() and b.exists()):
+        return None
+    x, y = pq.read_table(a), pq.read_table(b)
+    if since is not None and "time" in x.column_names:
+        x = x.filter(pc.greater_equal(x["time"], since - 1e-9))
+        y = y.filter(pc.greater_equal(y["time"], since - 1e-9))
+    if x.schema != y.schema or x.num_rows != y.num_rows:
+        return None
+    largest = 0.0
+    for name in x.column_names:
+        p, q = x[name].to_pylist(), y[name].to_pylist()
+        for u, v in zip(p, q, strict=True):
+            if isinstance(u, float) and isinstance(v, float):
+                largest = max(largest, abs(u - v))
+            elif u != v:
+                return None
+    return largest
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--modes", default="cold,fork", help="sumo.warmup values, cold first")
     parser.add_argument("--keep", action="store_true", help="keep_runs: run folders, FCD")
     parser.add_argument("--compare", action="store_true")
     parser.add_argument("-o", type=Path, default=None, help="folder (default: a temporary one)")
     args = parser.parse_args()
     folder = args.o or Path(tempfile.mkdtemp(prefix="bench-warmup-"))
     folder.mkdir(parents=True, exist_ok=True)
+    modes = args.modes.split(",")
     figures = {}
-    for warmup in (False, True):
-        name = "warm" if warmup else "cold"
-        path = cut_experiment(folder, args.runs, warmup, args.keep)
-        wall, _ = timed(path, folder / name, args.workers)
-        n = _rows(folder / name)
-        figures[name] = (wall, n)
-        print(f"{name}: {n} runs in {wall:.1f} s on {args.workers} workers, "
+    for mode in modes:
+        path = cut_experiment(folder, args.runs, mode, args.keep)
+        wall, _ = timed(path, folder / mode, args.workers)
+        n = _rows(folder / mode)
+        figures[mode] = (wall, n)
+        print(f"{mode}: {n} runs in {wall:.1f} s on {args.workers} workers, "
               f"{n / wall:.3f} runs/s", flush=True)
-    (cold_s, n_cold), (warm_s, n_warm) = figures["cold"], figures["warm"]
-    print(f"warm / cold runs per second: {(n_warm / warm_s) / (n_cold / cold_s):.2f}x")
-    if args.compare:
-        print(json.dumps(compare(folder / "cold", folder / "warm"), indent=1))
+    cold_s, n_cold = figures[modes[0]]
+    for mode in modes[1:]:
+        wall, n = figures[mode]
+        print(f"{mode} / {modes[0]} runs per second: {(n / wall) / (n_cold / cold_s):.2f}x")
+        if args.compare:
+            print(mode, json.dumps(compare(folder / modes[0], folder / mode), indent=1))
     print(f"folder: {folder}")
 
 

@@ -1,17 +1,23 @@
-"""Batch runs from their traffic's saved state (sumo/warmup.py): the first 8 runs of
-scenarios/experiments/multi_event.toml (two a controller), as scripts/bench_warmup.py cuts
-it. That bench times the 40-run batch warm and cold and compares their results: SUMO 1.28's
-state does not hold the sublane model's lateral state, so a warm run is not the cold run
-(docs/sumo.md#warm-up-once)."""
+"""Batch runs that start at their impact: forked from a warm process (``sumo.warmup =
+"fork"``, batch/warm.py, the default) or from SUMO's saved state (``"state"``, sumo/warmup.py).
+
+The first 20 runs of scenarios/experiments/multi_event.toml (five impacts a controller), as
+scripts/bench_warmup.py cuts it, from SUMO's start and forked: every results row, every
+collisions.parquet row and every FCD row from the impact on the same. SUMO 1.28's saved state
+does not hold the sublane model's lateral state, so a run from it is not the cold run
+(docs/sumo.md#warm-up-once): its test checks what it does promise.
+"""
 
 import importlib.util
+import tempfile
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
 
+from postcrash.batch import run_batch
 from postcrash.scenario import load_scenario
-from postcrash.sumo import warmup
+from postcrash.sumo import forked, warmup
 
 REPO = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("bench_warmup",
@@ -19,17 +25,70 @@ _spec = importlib.util.spec_from_file_location("bench_warmup",
 bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
-RUNS = 8
+RUNS = 20
 
 
 @pytest.fixture(scope="module")
-def batches(tmp_path_factory):
-    """The first 8 runs warm, then again in another folder from the first one's states
-    (their results: docs/sumo.md#warm-up-once)."""
-    from postcrash.batch import run_batch
+def cold_and_forked(tmp_path_factory):
+    """The 20 runs from SUMO's start and forked, their run folders kept; the warm processes'
+    folders in a temporary folder of the test's own."""
+    folder = tmp_path_factory.mktemp("fork")
+    sockets = folder / "tmp"
+    sockets.mkdir()
+    old, tempfile.tempdir = tempfile.tempdir, str(sockets)
+    try:
+        for mode in ("cold", "fork"):
+            run_batch(bench.cut_experiment(folder, RUNS, mode, keep=True), folder / mode,
+                      workers=2)
+    finally:
+        tempfile.tempdir = old
+    return folder
 
-    folder = tmp_path_factory.mktemp("warmup")
-    experiment = bench.cut_experiment(folder, RUNS, warmup=True, keep=False)
+
+def test_a_forked_run_is_the_cold_run(cold_and_forked):
+    """Every metric and impact record of the results row, every collisions.parquet row and
+    every FCD row from the impact on: the same, for every controller."""
+    folder = cold_and_forked
+    table = pq.read_table(folder / "fork" / "results.parquet")
+    assert table.num_rows == RUNS
+    assert set(table.column("status").to_pylist()) <= {"ok", "left_road", "stopped_off_road"}
+    assert sorted(set(table.column("control.kind").to_pylist())) == [
+        "brake", "feedback", "heuristic", "none"]
+    assert sum(table.column("impacts").to_pylist()) > RUNS  # secondary impacts among them
+    run = table.column("run_id")[0].as_py()
+    fcd = pq.read_table(folder / "fork" / "runs" / run / "fcd.parquet")
+    assert fcd.num_rows > 1000
+    result = bench.compare(folder / "cold", folder / "fork")
+    assert result["runs"] == RUNS
+    assert result["differing_runs"] == [], result
+    assert result["largest_difference"] == 0.0
+
+
+def test_the_warm_processes_end_with_the_batch(cold_and_forked):
+    """Nothing of them is left: no folder of sockets, no SUMO outputs of their own."""
+    assert list((cold_and_forked / "tmp").iterdir()) == []
+
+
+def test_a_key_is_what_the_traffic_depends_on(tmp_path):
+    """The key changes with the seed and the impact's time, not with the impact or the
+    controller; a batch's order brings the runs of one key together."""
+    def key(*sets):
+        return forked.key_of(load_scenario(REPO / "scenarios" / "sumo_multi_event.toml",
+                                           list(sets)))
+
+    base = key()
+    assert key("control.kind=brake", "collision.striker.speed=19.0") == base
+    assert key("sumo.seed=7") != base
+    assert key("collision.time=130.0") != base
+    assert key("collision.enabled=false") is None
+
+
+@pytest.fixture(scope="module")
+def from_states(tmp_path_factory):
+    """Four runs from SUMO's saved states, then again in another folder from the first one's
+    states."""
+    folder = tmp_path_factory.mktemp("state")
+    experiment = bench.cut_experiment(folder, 4, "state", keep=False)
     run_batch(experiment, folder / "first", workers=2)
     again = experiment.read_text().replace(
         "[vary]", f'[vary]\n"sumo.warmup_cache" = {{choice = ["{folder / "first" / "warmup"}"]}}')
@@ -38,20 +97,20 @@ def batches(tmp_path_factory):
     return folder
 
 
-def test_the_batch_warms_up_once_a_seed(batches):
-    """The warm batch's states: one a traffic seed drawn, none half-written; the second
-    batch, given the first one's folder, makes none."""
-    seeds = set(pq.read_table(batches / "first" / "results.parquet")
+def test_saved_states_are_made_once_a_key(from_states):
+    """One state a traffic seed drawn, none half-written; the second batch, given the first
+    one's folder, makes none."""
+    seeds = set(pq.read_table(from_states / "first" / "results.parquet")
                 .column("sumo.seed").to_pylist())
-    states = sorted((batches / "first" / "warmup").glob("*.xml.gz"))
-    assert len(states) == len(seeds) < RUNS
+    states = sorted((from_states / "first" / "warmup").glob("*.xml.gz"))
+    assert len(states) == len(seeds)
     assert not [p for p in states if p.name.startswith(".")]
-    assert not list((batches / "again" / "warmup").glob("*.xml.gz"))
+    assert not list((from_states / "again" / "warmup").glob("*.xml.gz"))
+    first = pq.read_table(from_states / "first" / "results.parquet").column("status")
+    assert "error" not in first.to_pylist()
 
 
 def test_a_state_is_named_by_what_the_traffic_depends_on(tmp_path):
-    """The key changes with the seed and the impact's time, not with the impact or the
-    controller."""
     def key(*sets):
         scenario = load_scenario(REPO / "scenarios" / "sumo_multi_event.toml", list(sets))
         command, _ = warmup.host.command(scenario, tmp_path, ["ego"], gui=False)
@@ -61,5 +120,3 @@ def test_a_state_is_named_by_what_the_traffic_depends_on(tmp_path):
     assert key("control.kind=brake", "collision.striker.speed=19.0") == base
     assert key("sumo.seed=7") != base
     assert key("collision.time=130.0") != base
-    assert warmup.warmup_time(load_scenario(REPO / "scenarios" / "sumo_multi_event.toml",
-                                            ["collision.enabled=false"])) is None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from postcrash.batch import execute
+from postcrash.batch import execute, warm
 from postcrash.batch.experiment import load_experiment
 from postcrash.batch.oracle import add_oracle
 from postcrash.batch.progress import Progress
@@ -61,8 +61,9 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
               file=sys.stderr)
     model = experiment.base.backend == "model"
     keep = str(target / "runs") if experiment.spec.keep_runs and not model else None
-    # SUMO runs start from their traffic's saved state at the impact (sumo/warmup.py).
-    warm = str((target / "warmup").resolve()) if experiment.base.backend == "sumo" else None
+    # With sumo.warmup = "state", SUMO runs start from their traffic's saved state at the
+    # impact (sumo/warmup.py), cached here.
+    states = str((target / "warmup").resolve()) if experiment.base.backend == "sumo" else None
     progress = Progress(len(plan), len(plan) - len(todo))
 
     def on_rows(rows: list[dict]) -> None:
@@ -75,13 +76,22 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
         execute.run_model_pipelined(chunks, experiment.item, str(path), base, workers, on_rows)
     else:
-        tasks = execute.tasks_for([experiment.item(r) for r in todo], size)
-        if dask is not None:
-            fn = execute.work(model, str(path), base, keep, threads=1, warm_cache=warm)
-            execute.run_on_dask(tasks, fn, on_rows, dask, workers)
-        else:
-            fn = execute.work(model, str(path), base, keep, None, warm_cache=warm)
-            execute.run_in_pool(tasks, fn, on_rows, workers)
+        items = [experiment.item(r) for r in todo]
+        warm_dir = None
+        if experiment.base.backend == "sumo":  # runs of one traffic together (batch/warm.py)
+            items.sort(key=warm.affinity)
+            warm_dir = warm.new_dir()
+        tasks = execute.tasks_for(items, size)
+        try:
+            if dask is not None:
+                fn = execute.work(model, str(path), base, keep, 1, states, warm_dir)
+                execute.run_on_dask(tasks, fn, on_rows, dask, workers)
+            else:
+                fn = execute.work(model, str(path), base, keep, None, states, warm_dir)
+                execute.run_in_pool(tasks, fn, on_rows, workers)
+        finally:
+            if warm_dir is not None:
+                warm.end_all(warm_dir)
     table = store.merge()
     if experiment.spec.oracle != "none":
         table = add_oracle(table, experiment.spec.oracle, _scenario_of(experiment, plan),

@@ -14,6 +14,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import partial
 
+from postcrash.batch import warm
 from postcrash.batch.runs import (
     Chunk,
     Item,
@@ -21,7 +22,6 @@ from postcrash.batch.runs import (
     finish_chunk,
     integrate_chunk,
     prepare_chunk,
-    run_host_item,
     run_model_chunk,
 )
 
@@ -38,11 +38,16 @@ def tasks_for(items: list[Item], size: int) -> list[Task]:
     return [Task(items[i:i + size]) for i in range(0, len(items), size)]
 
 
-def work(model: bool, source: str, base: str, keep: str | None,
-         threads: int | None, warm_cache: str | None = None) -> Callable[[Task], list[dict]]:
+def work(model: bool, source: str, base: str, keep: str | None, threads: int | None,
+         warm_cache: str | None = None, warm_dir: str | None = None
+         ) -> Callable[[Task], list[dict]]:
+    """What a worker does with a task. ``warm_cache``: a folder of SUMO's saved states
+    (``sumo.warmup = "state"``); ``warm_dir``: the batch's folder of warm processes
+    (``"fork"``, batch/warm.py)."""
     if model:
         return partial(_model_task, source=source, base=base, threads=threads)
-    return partial(_host_task, source=source, base=base, keep=keep, warm_cache=warm_cache)
+    return partial(_host_task, source=source, base=base, keep=keep, warm_cache=warm_cache,
+                   warm_dir=warm_dir)
 
 
 def _model_task(task: Task, source: str, base: str, threads: int | None) -> list[dict]:
@@ -50,8 +55,9 @@ def _model_task(task: Task, source: str, base: str, threads: int | None) -> list
 
 
 def _host_task(task: Task, source: str, base: str, keep: str | None,
-               warm_cache: str | None = None) -> list[dict]:
-    return [run_host_item(item, source, base, keep, warm_cache) for item in task.items]
+               warm_cache: str | None = None, warm_dir: str | None = None) -> list[dict]:
+    return [warm.run_item(item, source, base, keep, warm_cache, warm_dir)
+            for item in task.items]
 
 
 def run_model_pipelined(chunks: list[list], make_item, source: str, base: str, threads: int,

@@ -64,11 +64,13 @@ class SumoSection(Section):
             "[m] In a batch, SUMO's FCD holds only the vehicles this close to a vehicle "
             "postcrash drives, from the impact on (`postcrash run` writes every vehicle, "
             "every step)."))
-    warmup: bool = Field(
-        False, description=(
-            "A batch run starts from SUMO's saved state of its traffic at the impact, "
-            "simulated once per network, routes, options, seed and impact time: about 9x "
-            "the runs per second, but with the sublane model not the cold run's results "
+    warmup: Literal["fork", "state", "cold"] = Field(
+        "fork", description=(
+            "How a batch run reaches its impact. `fork`: the traffic before it is simulated "
+            "once per worker, network, routes, options, seed and impact time, and each run "
+            "forked from there: the cold run's results, bit for bit. `state`: from SUMO's "
+            "saved state, shared across batches, but with the sublane model not the cold "
+            "run's results. `cold`: every run from SUMO's start "
             "([SUMO](../sumo.md#warm-up-once)). `postcrash run` always starts from SUMO's "
             "start."))
     warmup_cache: str | None = Field(

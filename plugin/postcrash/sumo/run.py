@@ -11,9 +11,9 @@ from pathlib import Path
 from postcrash import costs
 from postcrash.errors import InputError
 from postcrash.scenario import Scenario
-from postcrash.sumo import host, warmup
+from postcrash.sumo import forked, host, warmup
 from postcrash.sumo.recovery import Recovery
-from postcrash.sumo.window import check_windows, end_named
+from postcrash.sumo.window import check_windows, end_named, step_on
 
 
 def run_sumo(scenario: Scenario, folder: Path, source: str,
@@ -25,28 +25,36 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
     those postcrash drives, from the impact on (host.command)."""
     events = sorted(scenario.collisions(), key=lambda e: e.time)
     check_windows(scenario, scenario.sumo.end_s, scenario.sumo.step, end_named(scenario), source)
-    watched = [e.vehicle for e in events]
-    state = None
-    if warm_cache is not None and scenario.sumo.warmup:
-        state = warmup.state_for(scenario, warm_cache, watched, source)
-    extra = [] if state is None else ["--load-state", str(state)]
     # A vehicle struck at a contact later is in the FCD while it is within the radius of one
-    # of these and SUMO has it on a lane (SUMO 1.28 finds the vehicles around by their lanes).
-    driven = [*watched, *(e.striker.vehicle for e in events
-                          if e.striker is not None and e.striker.vehicle is not None)]
+    # of the driven and SUMO has it on a lane (SUMO 1.28 finds the vehicles around by their
+    # lanes).
+    watched, driven = forked.vehicles(scenario)
     clock = costs.active
-    start = time.perf_counter()
-    sim = host.start(scenario, folder, watched, source, extra, near=driven if near else ())
-    if clock is not None:
-        clock.sumo_s += time.perf_counter() - start
+    warm = forked.take(folder)  # forked from a warm process: SUMO is at the impact
+    if warm is None:
+        state = None
+        if warm_cache is not None and scenario.sumo.warmup == "state":
+            state = warmup.state_for(scenario, warm_cache, watched, source)
+        extra = [] if state is None else ["--load-state", str(state)]
+        start = time.perf_counter()
+        sim = host.start(scenario, folder, watched, source, extra, near=driven if near else ())
+        if clock is not None:
+            clock.sumo_s += time.perf_counter() - start
+    else:
+        sim = warm.sim
     recoveries = [Recovery(sim, scenario, e, source, scenario.sumo.route_files) for e in events]
+    if warm is not None:
+        for recovery in recoveries:  # as a Recovery notes them before its impact
+            if recovery.vehicle in warm.arrived:
+                recovery._arrived.setdefault(recovery.vehicle, warm.arrived[recovery.vehicle])
     if scenario.sumo.end_s is not None:
         for recovery in recoveries:
             recovery.last_label = round(scenario.sumo.end_s - scenario.sumo.step, 9)
     try:
         for recovery in recoveries:
             sim.addStepListener(recovery)
-        _step_to_the_end(sim, scenario, clock)
+        if warm is None or not warm.ended:
+            step_on(sim, scenario, clock)
     finally:
         for recovery in recoveries:
             recovery.close()
@@ -54,6 +62,8 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
         sim.close()
         if clock is not None:
             clock.sumo_s += time.perf_counter() - start
+    if warm is not None:
+        warm.collect(folder)
     host.name_outputs_in(folder)
     for recovery in recoveries:
         if not recovery.started:
@@ -62,24 +72,6 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
         recovery.min_ttc_s = ssm_min_ttc(folder / "ssm.xml", recovery.vehicle, recovery.time,
                                          recovery.end_time)
     return recoveries
-
-
-def _step_to_the_end(sim, scenario: Scenario, clock: costs.Costs | None) -> None:
-    """SUMO's own end: its end time, or when its routes are done. With ``clock``, SUMO's
-    steps are timed (the step listeners, called inside ``simulationStep``, time themselves)."""
-    dt, end = scenario.sumo.step, scenario.sumo.end_s
-    while True:
-        if clock is None:
-            sim.simulationStep()
-        else:
-            start, listeners = time.perf_counter(), clock.listeners_s
-            sim.simulationStep()
-            clock.sumo_s += time.perf_counter() - start - (clock.listeners_s - listeners)
-        label = sim.simulation.getTime() - dt
-        if end is not None and label + dt >= end - 0.5 * dt:
-            return
-        if sim.simulation.getMinExpectedNumber() == 0:
-            return
 
 
 def ssm_min_ttc(path: Path, vehicle: str, since: float, until: float | None) -> float | None:

@@ -2,9 +2,12 @@
 an impact before SUMO's end, or, where the scenario asks for it (``metrics.allow_truncated``),
 what fits run and marked. SUMO's end is ``sumo.end``, else the ``.sumocfg``'s ``<end>``, else
 none (the simulation runs until its routes are done: every window fits); a simulation
-``attach`` runs in knows its own (``simulation.getEndTime()``, -1 for none)."""
+``attach`` runs in knows its own (``simulation.getEndTime()``, -1 for none). ``step_on`` steps
+a run through its window to that end."""
 
 from __future__ import annotations
+
+import time
 
 from postcrash.errors import InputError
 from postcrash.scenario import Scenario
@@ -61,3 +64,28 @@ def attached_end(sim) -> float | None:
     """The running simulation's end, s (None: it has none)."""
     end = sim.simulation.getEndTime()
     return end if end >= 0.0 else None
+
+
+def step_on(sim, scenario: Scenario, clock, until: float | None = None,
+            each=None) -> bool:
+    """Step SUMO as ``postcrash run`` does, to SUMO's own end (its end time, or when its
+    routes are done: True) or, with ``until``, to the step starting at that time (False).
+    ``each()`` is called after every step. With ``clock`` (a ``costs.Costs``), SUMO's steps
+    are timed (the step listeners, called inside ``simulationStep``, time themselves)."""
+    dt, end = scenario.sumo.step, scenario.sumo.end_s
+    while True:
+        if until is not None and sim.simulation.getTime() >= until - 0.5 * dt:
+            return False
+        if clock is None:
+            sim.simulationStep()
+        else:
+            start, listeners = time.perf_counter(), clock.listeners_s
+            sim.simulationStep()
+            clock.sumo_s += time.perf_counter() - start - (clock.listeners_s - listeners)
+        if each is not None:
+            each()
+        label = sim.simulation.getTime() - dt
+        if end is not None and label + dt >= end - 0.5 * dt:
+            return True
+        if sim.simulation.getMinExpectedNumber() == 0:
+            return True

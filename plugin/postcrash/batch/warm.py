@@ -1,0 +1,336 @@
+"""Batch SUMO runs forked from a warm process (sumo/forked.py): the workers' side and the warm
+process's own.
+
+A warm process holds one key of traffic (network, routes, options, seed, impact time): it
+starts SUMO as the key's runs start it, steps it to the impact, and then forks a child for
+every run a worker asks for, children of several workers side by side; each child runs its
+run as ``run_host_item`` does and leaves the row in a file the worker named. The workers of
+one machine share it: it listens on a Unix socket named by the key in the batch's folder of
+sockets (``warm_dir``), the first worker to need it starts it (a lock on the key makes the
+others wait), and it ends when it has been idle for ``IDLE_S`` or the batch ends.
+
+It is a fresh interpreter, one thread (its numeric libraries told so), so that ``fork()`` in it
+is sound even where the worker is a Dask worker with threads of its own. Where a warm process
+cannot be had (it fails to start, or dies), the run goes cold, from SUMO's start: the same
+result, later.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import pickle
+import selectors
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+import uuid
+from pathlib import Path
+
+from postcrash.batch.runs import Item, run_host_item
+from postcrash.runner import run_scenario
+from postcrash.scenario import validate
+from postcrash.sumo import forked
+
+# fork() copies one thread: the numeric libraries must not start pools of their own, nor
+# pyarrow's allocator its background thread.
+ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "NUMBA_NUM_THREADS": "1", "JE_ARROW_MALLOC_CONF": "background_thread:false"}
+# A batch's runs go in the order of their keys: a key's warm process is idle once they are done.
+IDLE_S = 60.0
+START_TIMEOUT_S = 600.0
+
+
+def new_dir() -> str:
+    """A batch's folder of warm processes' sockets (on the machine of each worker)."""
+    return str(Path(tempfile.gettempdir()) / f"postcrash-warm-{uuid.uuid4().hex[:12]}")
+
+
+def end_all(warm_dir: str) -> None:
+    """The batch is over: its warm processes on this machine end, their folder goes."""
+    folder = Path(warm_dir)
+    for pid_file in folder.glob("*.pid"):
+        try:
+            os.kill(int(pid_file.read_text()), signal.SIGTERM)
+        except (OSError, ValueError):
+            pass
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _message(conn: socket.socket) -> object | None:
+    """One length-prefixed pickle from ``conn``; None at its end."""
+    head = _exactly(conn, 8)
+    if head is None:
+        return None
+    body = _exactly(conn, struct.unpack("!Q", head)[0])
+    return None if body is None else pickle.loads(body)
+
+
+def _exactly(conn: socket.socket, n: int) -> bytes | None:
+    data = bytearray()
+    while len(data) < n:
+        chunk = conn.recv(n - len(data))
+        if not chunk:
+            return None
+        data += chunk
+    return bytes(data)
+
+
+def _send(conn: socket.socket, message: object) -> None:
+    body = pickle.dumps(message)
+    conn.sendall(struct.pack("!Q", len(body)) + body)
+
+
+# The worker's side ------------------------------------------------------------------------
+
+_connections: dict[str, socket.socket] = {}
+
+
+def run_item(item: Item, source: str, base: str, keep: str | None,
+             warm_cache: str | None = None, warm_dir: str | None = None) -> dict:
+    """One host-backend run: a SUMO run with ``sumo.warmup = "fork"`` forked from the warm
+    process of its key (with ``warm_dir``), any other as ``run_host_item`` runs it. Never
+    raises."""
+    start = time.perf_counter()
+    base = str(Path(base).resolve())  # a child works in the warm process's folder
+    keep = None if keep is None else str(Path(keep).resolve())
+    key = _key(item, source, base) if warm_dir is not None else None
+    row = None
+    if key is not None:
+        conn = _connection(Path(warm_dir), key, item, source, base)
+        if conn is not None:
+            row = _forked_run(conn, key, item, source, base, keep)
+    if row is None:  # no warm process, or its child died: the run from SUMO's start
+        return run_host_item(item, source, base, keep, warm_cache)
+    row["wall_s"] = time.perf_counter() - start
+    return row
+
+
+def _forked_run(conn: socket.socket, key: str, item: Item, source: str, base: str,
+                keep: str | None) -> dict | None:
+    with tempfile.TemporaryDirectory(prefix="postcrash-row-") as tmp:
+        path = Path(tmp) / "row.pickle"
+        try:
+            _send(conn, (item, source, base, keep, str(path)))
+            answer = _message(conn)
+        except OSError:
+            answer = None
+        if answer is None:  # the warm process is gone
+            _connections.pop(key, None)
+            conn.close()
+        return pickle.loads(path.read_bytes()) if path.exists() else None
+
+
+def _connection(folder: Path, key: str, item: Item, source: str,
+                base: str) -> socket.socket | None:
+    """This worker's connection to the key's warm process, which it starts if no worker has;
+    None where it cannot be had."""
+    if key in _connections:
+        return _connections[key]
+    folder.mkdir(parents=True, exist_ok=True)
+    address = folder / f"{key}.sock"
+    failed = folder / f"{key}.failed"
+    conn = _connect(address)
+    if conn is None and not failed.exists():
+        with open(folder / f"{key}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            conn = _connect(address)
+            if conn is None and not failed.exists():
+                _start(folder, key, item, source, base)
+                conn = _connect(address)
+    if conn is not None:
+        _connections[key] = conn
+    return conn
+
+
+def _connect(address: Path) -> socket.socket | None:
+    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        conn.connect(str(address))
+    except OSError:
+        conn.close()
+        return None
+    return conn
+
+
+def _start(folder: Path, key: str, item: Item, source: str, base: str) -> None:
+    """Start the key's warm process and wait until it listens or has failed (``.failed``)."""
+    first = folder / f"{key}.first"
+    first.write_bytes(pickle.dumps((item, source, base)))
+    process = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from postcrash.batch.warm import serve; "
+         "serve(sys.argv[1], sys.argv[2])", str(folder), key],
+        stdin=subprocess.DEVNULL, env={**os.environ, **ONE_THREAD})
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while not (folder / f"{key}.sock").exists():
+        if process.poll() is not None or time.monotonic() > deadline:
+            if not (folder / f"{key}.failed").exists():
+                (folder / f"{key}.failed").write_text("it ended before it listened")
+            return
+        time.sleep(0.05)
+
+
+def _key(item: Item, source: str, base: str) -> str | None:
+    """The run's key of traffic, or None where it does not fork (another backend, warmup
+    not "fork", nothing to warm up, or a scenario the cold run will report on)."""
+    _, run_id, data, _ = item
+    try:
+        scenario = validate(data, f"{source} run {run_id}", base=Path(base))
+        if scenario.backend != "sumo" or scenario.sumo.warmup != "fork":
+            return None
+        return forked.key_of(scenario)
+    except Exception:
+        return None
+
+
+def affinity(item: Item) -> str:
+    """What orders a batch's SUMO runs so that runs of one key of traffic come together (the
+    SUMO section, the impacts' vehicles and times): a key's warm process then serves its runs
+    in one spell."""
+    data = item[2]
+    events = data.get("collision") or {}
+    events = events if isinstance(events, list) else [events]
+    return json.dumps([data.get("sumo"), [[e.get("time"), e.get("vehicle")] for e in events
+                                          if isinstance(e, dict)]], sort_keys=True, default=str)
+
+
+# The warm process ---------------------------------------------------------------------------
+
+def serve(folder: str, key: str) -> None:
+    """The warm process of ``key``: its socket, pid and the first run in ``folder``. It never
+    returns."""
+    code = 0
+    try:
+        _serve(Path(folder), key)
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # SUMO is never closed here: its outputs are the runs', each closed by its child.
+        os._exit(code)
+
+
+def _serve(folder: Path, key: str) -> None:
+    import postcrash.sumo.run  # noqa: F401  (here once, not in every child)
+
+    (folder / f"{key}.pid").write_text(str(os.getpid()))
+    item, source, base = pickle.loads((folder / f"{key}.first").read_bytes())
+    work = folder / f"{key}.d"  # SUMO's own outputs: the batch's end removes them
+    work.mkdir()
+    os.chdir(work)
+    try:
+        scenario = validate(item[2], f"{source} run {item[1]}", base=Path(base))
+        warm = forked.warm_up(scenario, f"{source} run {item[1]}")
+        threads = len(os.listdir("/proc/self/task"))
+        if threads > 1:  # a fork would copy this thread alone: the runs go cold
+            (folder / f"{key}.failed").write_text(f"the warm process has {threads} threads")
+            return
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        part = folder / f".{key}.sock"
+        listener.bind(str(part))
+        listener.listen(64)
+        os.replace(part, folder / f"{key}.sock")  # whole: workers may connect
+        _loop(listener, warm)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+        for suffix in (".sock", ".pid"):
+            (folder / f"{key}{suffix}").unlink(missing_ok=True)
+
+
+def _loop(listener: socket.socket, warm: forked.Warm) -> None:
+    """Fork a child for every run asked for; answer each worker when its child is done; end
+    after ``IDLE_S`` with nothing to do."""
+    selector = selectors.DefaultSelector()
+    selector.register(listener, selectors.EVENT_READ)
+    children: dict[int, socket.socket] = {}
+    loaded: set[str] = set()
+    idle_since = time.monotonic()
+    while True:
+        for ready, _ in selector.select(timeout=0.05):
+            if ready.fileobj is listener:
+                conn, _ = listener.accept()
+                selector.register(conn, selectors.EVENT_READ)
+                continue
+            conn = ready.fileobj
+            request = _message(conn)
+            if request is None:
+                selector.unregister(conn)
+                conn.close()
+                continue
+            item, source, base, keep, path = request
+            _preload(item[2], base, loaded)
+            pid = os.fork()
+            if pid == 0:
+                for other in list(selector.get_map().values()):
+                    other.fileobj.close()
+                _child(warm, item, source, base, keep, path)
+            children[pid] = conn
+        while children:
+            pid, status = os.waitpid(-1, os.WNOHANG)
+            if pid == 0:
+                break
+            conn = children.pop(pid)
+            try:
+                _send(conn, ("done", _status(status)))
+            except OSError:
+                pass  # the worker is gone
+        if children or len(selector.get_map()) > 1:
+            idle_since = time.monotonic()
+        elif time.monotonic() - idle_since > IDLE_S:
+            return
+
+
+def _preload(data: dict, base: str, loaded: set[str]) -> None:
+    """The numba kernels a run's controllers call, loaded here once (from numba's cache, or
+    compiled) so that its children need not: a 50 ms model-backend run of the same vehicle,
+    model and controller, for the run's control and its contacts' (DESIGN §3.9). The numbers
+    are the same whoever compiles them (integrate.kernel); a failure here costs only time."""
+    contacts = (data.get("contacts") or {}).get("control")
+    for control in (data.get("control"), contacts):
+        model = {"name": "preload", "backend": "model", "duration": 0.05,
+                 "substep": data.get("substep", 0.001), "log_interval": 0.01,
+                 "vehicle": data.get("vehicle") or {}, "model": data.get("model") or {},
+                 "control": control or {}, "collision": {"vx0": 30.0, "vy0": 2.0, "wz0": 0.5}}
+        key = repr(sorted((k, repr(v)) for k, v in model.items()))
+        if key in loaded:
+            continue
+        loaded.add(key)
+        try:
+            run_scenario(validate(model, "preload", base=Path(base)))
+        except Exception:
+            pass
+
+
+def _child(warm: forked.Warm, item: Item, source: str, base: str, keep: str | None,
+           path: str) -> None:
+    """A forked child: the run from the warm process's SUMO, its row into ``path``."""
+    code = 1
+    try:
+        forked.inherit(warm)
+        row = run_host_item(item, source, base, keep)
+        part = f"{path}.part"
+        with open(part, "wb") as f:
+            pickle.dump(row, f)
+        os.replace(part, path)
+        code = 0
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def _status(status: int) -> str:
+    if os.WIFSIGNALED(status):
+        return f"killed by signal {os.WTERMSIG(status)}"
+    return f"exit status {os.waitstatus_to_exitcode(status)}"
