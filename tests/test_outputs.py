@@ -2,10 +2,13 @@
 
 import json
 
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from postcrash.cli import main
-from postcrash.outputs import VIDEO_TAG, is_postcrash_video
+from postcrash.outputs import VIDEO_TAG, is_postcrash_video, write_records, write_table
 
 from .conftest import SCENARIOS, snapshot
 
@@ -117,3 +120,19 @@ def test_a_video_that_is_not_postcrash_s_is_refused_and_kept(cli, tmp_path):
     assert not is_postcrash_video(clip)
     clip.write_bytes(b"...." + f"comment\x00{VIDEO_TAG}".encode())
     assert is_postcrash_video(clip)
+
+
+def test_tables_are_written_as_pyarrow_types_them(tmp_path):
+    """write_table and write_records build their columns from buffers (pa.array imports
+    pandas): the files read back as pa.table and Table.from_pylist would have made them."""
+    columns = {"t": np.linspace(0.0, 1.0, 5), "n": np.arange(5),
+               "every_other": np.arange(10.0)[::2],
+               "f32": np.ones(5, dtype=np.float32)}
+    write_table(tmp_path / "columns.parquet", columns)
+    assert pq.read_table(tmp_path / "columns.parquet").equals(pa.table(columns))
+    records = [{"a": "ego", "b": "car_1.ü", "x": 1.5, "k": 3, "flag": True, "maybe": None,
+                "mixed": 1, "empty": "", "np": np.float64(0.5)},
+               {"a": "", "b": "truck", "x": -2.0, "k": -1, "flag": False, "maybe": 2.0,
+                "mixed": 2.5, "empty": "", "np": 1.0}]
+    write_records(tmp_path / "records.parquet", records)
+    assert pq.read_table(tmp_path / "records.parquet").equals(pa.Table.from_pylist(records))

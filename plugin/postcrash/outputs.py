@@ -203,7 +203,7 @@ def write_table(path: Path, columns: dict[str, np.ndarray]) -> None:
     for name, values in columns.items():
         if not np.all(np.isfinite(values)):
             raise ValueError(f"column {name!r} of {path.name} holds a non-finite value")
-    pq.write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), path)
+    pq.write_table(pa.table({k: _array(np.asarray(v)) for k, v in columns.items()}), path)
 
 
 def write_records(path: Path, records: list[dict[str, object]]) -> None:
@@ -212,4 +212,42 @@ def write_records(path: Path, records: list[dict[str, object]]) -> None:
         for key, value in record.items():
             if isinstance(value, float) and not np.isfinite(value):
                 raise ValueError(f"{key!r} of {path.name} holds a non-finite value")
-    pq.write_table(pa.Table.from_pylist(records), path)
+    pq.write_table(_records_table(records), path)
+
+
+# The tables are built from their columns' buffers: pa.array, and so pa.table of numpy arrays
+# and Table.from_pylist, import pandas to look for its types (0.15 s of a SUMO run's outputs).
+
+def _records_table(records: list[dict[str, object]]) -> pa.Table:
+    """``pa.Table.from_pylist(records)``: the first record's keys, a column each, typed as
+    from_pylist types them."""
+    keys = list(records[0]) if records else []
+    columns = {key: [record.get(key) for record in records] for key in keys}
+    for key, values in columns.items():
+        kinds = {type(v) for v in values}
+        if kinds == {str}:
+            columns[key] = _strings(values)
+        elif all(isinstance(v, float) for v in values):  # numpy's float64 is one too
+            columns[key] = _array(np.array(values, dtype=np.float64))
+        elif kinds == {int}:
+            columns[key] = _array(np.array(values, dtype=np.int64))
+        else:  # None, bool, a mix: rare, and pyarrow's to type
+            columns[key] = pa.array(values)
+    return pa.table(columns)
+
+
+def _array(values: np.ndarray) -> pa.Array:
+    """A 1-D numeric numpy array as Arrow's, as pa.array makes it (pyarrow's own otherwise)."""
+    if values.ndim != 1 or values.dtype.kind not in "iuf":
+        return pa.array(values)
+    values = np.ascontiguousarray(values)
+    return pa.Array.from_buffers(pa.from_numpy_dtype(values.dtype), len(values),
+                                 [None, pa.py_buffer(values)])
+
+
+def _strings(values: list[str]) -> pa.Array:
+    data = [v.encode("utf-8") for v in values]
+    offsets = np.zeros(len(data) + 1, dtype=np.int32)
+    np.cumsum([len(d) for d in data], out=offsets[1:])
+    return pa.Array.from_buffers(pa.string(), len(data),
+                                 [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(data))])

@@ -181,16 +181,16 @@ def _fcd_positions(path: Path) -> tuple[np.ndarray, np.ndarray, list[str], np.nd
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
-    # Read as a dictionary, the vehicle is a number to compare, not a string; the file is read
-    # whole (pq.read_table would import pyarrow.dataset and pandas for it).
+    # Read as a dictionary, the vehicle is a number to compare, not a string. Neither
+    # pq.read_table nor to_numpy: the one imports pyarrow.dataset, both import pandas (0.15 s);
+    # DLPack hands numpy the columns as they are.
     table = pq.ParquetFile(path, read_dictionary=["vehicle_id"]).read(
         columns=["timestep_time", "vehicle_id", "vehicle_x", "vehicle_y"])
     # A time step without vehicles is a row of nulls but for the time.
     table = table.filter(pc.is_valid(table["vehicle_id"])).unify_dictionaries().combine_chunks()
-    ids = table["vehicle_id"].chunk(0)
-    return (table["timestep_time"].to_numpy(), ids.indices.to_numpy(),
-            ids.dictionary.to_pylist(), table["vehicle_x"].to_numpy(),
-            table["vehicle_y"].to_numpy())
+    t, ids, x, y = (table[name].chunk(0) for name in table.column_names)
+    return (np.from_dlpack(t), np.from_dlpack(ids.indices), ids.dictionary.to_pylist(),
+            np.from_dlpack(x), np.from_dlpack(y))
 
 
 def _mark_impact(ax, marked: list[str], x: float, y: float, kind: str, a: str,
