@@ -9,7 +9,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from postcrash.batch.report import figures, percent, summary
+from postcrash.batch.figures import figures
+from postcrash.batch.report import percent, summary
 from postcrash.batch.store import schema
 from postcrash.batch.tables import group_lines
 from postcrash.outputs import write_json
@@ -330,3 +331,20 @@ def test_resuming_a_finished_batch_writes_its_summary_and_report_again(real, tmp
     assert (folder / "summary.json").read_bytes() == summary_before
     assert (folder / "report.md").read_bytes() == report_before
     assert "report.md" in json.loads((folder / ".postcrash.json").read_text())["files"]
+
+
+def test_impacts_on_wrecks_are_counted_by_how_long_they_were_in_sight():
+    """Every impact record on a standing wreck counts; those whose striker had the wreck ahead
+    in a lane it covers for 2 s or more count again; an impact on no wreck (null) does not."""
+    import json
+
+    import pyarrow as pa
+
+    from postcrash.batch.report import wreck_impacts
+
+    runs = [[{"wreck_in_sight_s": None}, {"wreck_in_sight_s": 0.4}],
+            [{"wreck_in_sight_s": 2.0}, {"wreck_in_sight_s": 7.5}, {"wreck_in_sight_s": 1.99}],
+            []]
+    table = pa.table({"collisions_json": [json.dumps(r) for r in runs] + [None]})
+    assert wreck_impacts(table) == {"impacts_on_wrecks": 4, "impacts_on_wrecks_in_sight_2s": 2}
+    assert wreck_impacts(pa.table({"x": [1]})) == {}

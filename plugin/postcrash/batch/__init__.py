@@ -7,9 +7,10 @@ from pathlib import Path
 
 from postcrash.batch import execute, warm
 from postcrash.batch.experiment import load_experiment
+from postcrash.batch.figures import figures
 from postcrash.batch.oracle import add_oracle
 from postcrash.batch.progress import Progress
-from postcrash.batch.report import figures, summary
+from postcrash.batch.report import summary
 from postcrash.batch.store import ResultStore
 from postcrash.batch.tables import report_markdown
 from postcrash.errors import InputError
