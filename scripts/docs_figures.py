@@ -6,8 +6,9 @@ Each figure is the output of a postcrash command (a control kind's is drawn here
 trajectory), copied into docs/figures/ and, above 300 KB, reduced to a palette PNG. The runs
 are small (a few minutes on one core in all): the paper's cases, Case 1 under each control kind,
 two SUMO runs, and the controllers experiment without its `tuned` kind (whose 2000 impacts take
-about 17 min at 0.5 s a run), on one worker. The figures' numbers go to
-docs/figures/figures.json, which the pages quote.
+about 17 min at 0.5 s a run), on one worker; and the multiple-event study (``--only study``:
+scenarios/experiments/multi_event.toml, 1040 SUMO runs on 2 workers, its paired table into
+docs/impacts.md). The figures' numbers go to docs/figures/figures.json, which the pages quote.
 """
 
 from __future__ import annotations
@@ -180,6 +181,43 @@ def side_impacts(tmp: Path, numbers: dict) -> None:
     numbers["side_impacts"] = groups(tmp / "side_impacts" / "summary.json")
 
 
+# The study's tables go into docs/impacts.md between these lines.
+STUDY_BEGIN = "<!-- study: made by python scripts/docs_figures.py --only study -->"
+STUDY_END = "<!-- /study -->"
+STUDY_FOLDER = REPO / "out" / "docs" / "multi_event"  # kept: the command resumes it
+
+
+def study(tmp: Path, numbers: dict) -> None:
+    """scenarios/experiments/multi_event.toml whole (1040 SUMO runs, 2 workers; resumed where
+    an earlier call left it), its report's tables into docs/impacts.md."""
+    source = REPO / "scenarios" / "experiments" / "multi_event.toml"
+    text = source.read_text(encoding="utf-8").replace(
+        'base = "../sumo_multi_event.toml"',
+        f'base = "{(REPO / "scenarios" / "sumo_multi_event.toml").as_posix()}"')
+    STUDY_FOLDER.parent.mkdir(parents=True, exist_ok=True)
+    experiment = STUDY_FOLDER.parent / "multi_event.toml"
+    experiment.write_text(text, encoding="utf-8")
+    again = ["--resume"] if (STUDY_FOLDER / "experiment.json").exists() else []
+    postcrash("batch", experiment, "-o", STUDY_FOLDER, "--workers", "2", *again)
+    report = (STUDY_FOLDER / "report.md").read_text(encoding="utf-8")
+    tables = report.split("\n", 1)[1].replace("\n## ", "\n### ").strip()
+    page = REPO / "docs" / "impacts.md"
+    text = page.read_text(encoding="utf-8")
+    before, rest = text.split(STUDY_BEGIN)
+    _, after = rest.split(STUDY_END)
+    page.write_text(f"{before}{STUDY_BEGIN}\n\n{tables}\n\n{STUDY_END}{after}",
+                    encoding="utf-8")
+    summary = json.loads((STUDY_FOLDER / "summary.json").read_text())
+    numbers["multi_event"] = {
+        ", ".join(f"{v}" for v in g["point"].values()):
+        {"runs": g["runs"], "followed_by_secondary_impact_fraction":
+         g.get("followed_by_secondary_impact_fraction"),
+         "expected_mais3_occupants_per_impact": g.get("expected_mais3_occupants_per_impact"),
+         "impacts_on_wrecks": g.get("impacts_on_wrecks"),
+         "impacts_on_wrecks_in_sight_2s": g.get("impacts_on_wrecks_in_sight_2s")}
+        for g in summary["groups"]}
+
+
 def groups(path: Path) -> dict:
     """Each grid point's runs and recovered fraction, from a batch's summary.json."""
     summary = json.loads(path.read_text())
@@ -190,7 +228,7 @@ def groups(path: Path) -> dict:
 
 
 STEPS = {"paper": paper, "kinds": kinds, "sumo": sumo, "controllers": controllers,
-         "side_impacts": side_impacts}
+         "side_impacts": side_impacts, "study": study}
 
 
 def main() -> None:

@@ -163,6 +163,14 @@ def report_markdown(result: dict, title: str) -> str:
              *(mean_cell(g["intervals"][k]) for k, _ in means)] for g in groups]
     lines += _table([*keys, "n", *(h for _, h in shares), *(h for _, h in means)], rows,
                     len(keys))
+    if "impacts_on_wrecks" in groups[0]:
+        lines += ["", "## Impacts on standing wrecks", "",
+                  "Every impact on a wreck at rest, and those by a vehicle that had it ahead in "
+                  "a lane the wreck covers for 2 s or more before it.", ""]
+        rows = [[*(str(g["point"].get(k, "all")) for k in keys), str(g["impacts_on_wrecks"]),
+                 str(g["impacts_on_wrecks_in_sight_2s"])] for g in groups]
+        lines += _table([*keys, "impacts on wrecks", "of them in sight ≥ 2 s"], rows,
+                        len(keys))
     comparisons = result.get("paired", [])
     if comparisons:
         measured = [(k, h) for k, h in PAIRED if k in comparisons[0]]
