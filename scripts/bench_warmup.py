@@ -6,15 +6,22 @@ second and their ratio to cold. With ``--compare``, each run's results row (ever
 collisions) against the cold run's; with ``--keep`` too, every run's collisions.parquet and
 fcd.parquet rows from the impact on.
 
+With ``--before REV`` the same cut runs first on a worktree of that commit (its own code, no
+``sumo.warmup`` key: what the batch cost before), and every mode's runs per second is given
+against it too.
+
 Run:  python scripts/bench_warmup.py [--runs 40] [--workers 2] [--modes cold,fork,state]
-          [--keep] [--compare]
+          [--keep] [--compare] [--before 75ac05c]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,12 +38,14 @@ BASE = REPO / "scenarios" / "sumo_multi_event.toml"
 CONTROLLERS = 4  # the experiment's control.kind grid
 
 
-def cut_experiment(folder: Path, runs: int, warmup: str, keep: bool) -> Path:
+def cut_experiment(folder: Path, runs: int, warmup: str | None, keep: bool,
+                   name: str | None = None) -> Path:
     """A copy of the experiment in ``folder``: ``runs`` runs in all, its base with
-    ``sumo.warmup`` set (the base's files by their absolute paths)."""
+    ``sumo.warmup`` set (None: no such key), the base's files by their absolute paths."""
     base = BASE.read_text().replace('"../networks/', f'"{REPO}/networks/')
-    base = base.replace("[sumo]\n", f'[sumo]\nwarmup = "{warmup}"\n', 1)
-    name = warmup
+    if warmup is not None:
+        base = base.replace("[sumo]\n", f'[sumo]\nwarmup = "{warmup}"\n', 1)
+    name = name or warmup
     (folder / f"base_{name}.toml").write_text(base)
     text = EXPERIMENT.read_text()
     text = text.replace('base = "../sumo_multi_event.toml"', f'base = "base_{name}.toml"')
@@ -52,6 +61,27 @@ def timed(path: Path, target: Path, workers: int) -> tuple[float, int]:
     start = time.perf_counter()
     result = run_batch(path, target, workers=workers)
     return time.perf_counter() - start, result.get("runs", 0) or _rows(target)
+
+
+def timed_at(rev: str, path: Path, target: Path, workers: int) -> float:
+    """The batch on a worktree of ``rev`` (its plugin/ first on the path), in a process of
+    its own."""
+    with tempfile.TemporaryDirectory(prefix="bench-before-") as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(tree),
+                        rev], check=True)
+        try:
+            code = ("import sys; from pathlib import Path; from postcrash.batch import "
+                    "run_batch; run_batch(Path(sys.argv[1]), Path(sys.argv[2]), "
+                    "workers=int(sys.argv[3]))")
+            env = {**os.environ, "PYTHONPATH": str(tree / "plugin")}
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code, str(path), str(target), str(workers)],
+                           check=True, env=env)
+            return time.perf_counter() - start
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
+                            str(tree)], check=True)
 
 
 def _rows(target: Path) -> int:
@@ -125,11 +155,19 @@ def main() -> None:
     parser.add_argument("--keep", action="store_true", help="keep_runs: run folders, FCD")
     parser.add_argument("--compare", action="store_true")
     parser.add_argument("-o", type=Path, default=None, help="folder (default: a temporary one)")
+    parser.add_argument("--before", metavar="REV", help="the same batch on this commit first")
     args = parser.parse_args()
     folder = args.o or Path(tempfile.mkdtemp(prefix="bench-warmup-"))
     folder.mkdir(parents=True, exist_ok=True)
     modes = args.modes.split(",")
     figures = {}
+    if args.before:
+        path = cut_experiment(folder, args.runs, None, args.keep, name="before")
+        wall = timed_at(args.before, path, folder / "before", args.workers)
+        n = _rows(folder / "before")
+        figures["before"] = (wall, n)
+        print(f"before ({args.before}): {n} runs in {wall:.1f} s on {args.workers} workers, "
+              f"{n / wall:.3f} runs/s", flush=True)
     for mode in modes:
         path = cut_experiment(folder, args.runs, mode, args.keep)
         wall, _ = timed(path, folder / mode, args.workers)
@@ -143,6 +181,11 @@ def main() -> None:
         print(f"{mode} / {modes[0]} runs per second: {(n / wall) / (n_cold / cold_s):.2f}x")
         if args.compare:
             print(mode, json.dumps(compare(folder / modes[0], folder / mode), indent=1))
+    if args.before:
+        b_wall, b_n = figures["before"]
+        for mode in modes:
+            wall, n = figures[mode]
+            print(f"{mode} / before runs per second: {(n / wall) / (b_n / b_wall):.2f}x")
     print(f"folder: {folder}")
 
 
