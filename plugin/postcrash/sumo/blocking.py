@@ -3,10 +3,10 @@ its body covers (DESIGN §3.9, §6): SUMO puts a vehicle on one lane (and, with 
 model, on a second by its width, not by its rotated body), so the traffic of another lane the
 body covers would drive into it.
 
-On each such lane postcrash keeps a *blocker*: a SUMO vehicle of its own type, as long as the
-part of the body in that lane and as wide, where that part is; at a wreck stopped (a SUMO stop,
-so that the traffic changes lanes around it strategically), beside a car driven on moved with
-it at its speed along the lane. The traffic brakes or changes lanes for it as for a stopped
+On each such lane postcrash keeps a *blocker*: a SUMO vehicle of its own type, as long and as
+wide as the part of the body in that lane, where that part is. A wreck's blockers have a SUMO
+stop (the traffic changes lanes around a stop strategically); those of a car driven on move
+with it at its speed along the lane. The traffic brakes or changes lanes for it as for a stopped
 car in its own lane, with and without the sublane model. Blockers are no traffic: they carry
 no FCD, tripinfo or SSM device, postcrash's contacts and records skip them (``is_blocker``),
 and they go when the body leaves the lane, the wreck is struck again, or the car is handed
@@ -30,15 +30,14 @@ MIN_OVERLAP_M = 0.1
 # until it is above the second share again.
 SLOW_SHARE = 0.8
 FAST_AGAIN_SHARE = 0.9
-# ... and once it has been so for this long: the traffic there reacts after a driver's reaction
-# time, not at once to a car spun into its lane (SUMO's drivers would: the crash's own impacts,
-# a chain reaction, happen in less).
+# ... once it has been so for this long: a driver's seconds of sight, not SUMO's instant
+# reaction to a car spun into its lane (a chain reaction's impacts happen in less).
 REACTION_S = 2.0
 _SHORTEST_M = 0.1  # m, a blocker's least length
 _CLEAR_M = 0.05  # m between a wreck's SUMO body and the blocker behind it
 _STOP_S = 1e6  # a wreck's blockers stay for the rest of the simulation
+_SERIAL = itertools.count()  # blocker ids are never reused (``Blockers._place``)
 # SUMO's devices a blocker must not carry: it is no traffic.
-_SERIAL = itertools.count()
 _NO_DEVICES = ("fcd", "tripinfo", "ssm", "rerouting", "emissions", "battery")
 
 
@@ -331,15 +330,20 @@ def _ensure_type(sim) -> None:
 
 class Sight:
     """Since when each vehicle has had a wreck ahead in a lane the wreck covers: the wreck or
-    one of its blockers is its leader (SUMO's, within the radius)."""
+    one of its blockers is its leader (SUMO's, within the radius), and its driver drives it (a
+    car postcrash drives is in no driver's hands: its clock starts when it is handed back)."""
 
     def __init__(self, radius_m: float) -> None:
         self.radius_m = radius_m
         self.since: dict[str, float] = {}
 
-    def observe(self, sim, label: float, around: list[str], wreck: set[str]) -> None:
+    def observe(self, sim, label: float, around: list[str], wreck: set[str],
+                driven: set[str]) -> None:
         for vid in around:
             if is_blocker(vid) or vid in wreck:
+                continue
+            if vid in driven:
+                self.since.pop(vid, None)
                 continue
             leader = sim.vehicle.getLeader(vid, self.radius_m)
             if leader and leader[0] in wreck:

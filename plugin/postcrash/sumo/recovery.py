@@ -135,8 +135,9 @@ class Recovery(StepListener):
             else:
                 self._strike(label)
         else:
+            driven = {run.vid for run in self._runs() if run.driving}
             for run in self._runs():
-                run.observe(label)
+                run.observe(label, driven)
         self._drive(label)
         if self.finished and not any(run.driving for run in self._runs()):
             if self.end_time is None:

@@ -141,8 +141,9 @@ class EgoRun(DrivenVehicle):
         return from_sumo(*self.sim.vehicle.getPosition(self.vid),
                          self.sim.vehicle.getAngle(self.vid), self.cg_to_front)
 
-    def observe(self, label: float) -> None:
-        """After a SUMO step: the traffic around the ego, and whether it is still on the road."""
+    def observe(self, label: float, driven: set[str] = frozenset()) -> None:
+        """After a SUMO step: the traffic around the ego, and whether it is still on the road
+        (``driven``: the vehicles postcrash drives now)."""
         if not self.present or not self.active:
             return
         if self.vid not in self.sim.vehicle.getIDList():
@@ -158,7 +159,7 @@ class EgoRun(DrivenVehicle):
                                    neighbours)
         if self.held is not None:
             self.sight.observe(self.sim, label, list(neighbours),
-                               {self.vid, *self.blockers.ids})
+                               {self.vid, *self.blockers.ids}, driven)
         if self.driving:
             st = self.takeover.state
             if self._past_a_dead_end(st.x, st.y):
