@@ -6,6 +6,9 @@ import math
 
 import gymnasium
 import numpy as np
+import pytest
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.controller import ControlledVehicle
 
 from postcrash.highway import vehicles
 from postcrash.highway.lanes import covers
@@ -21,6 +24,16 @@ from ..conftest import SCENARIOS
 SCENE = ["collision.time=0.1", "collision.vy0=0.0", "highway.initial_lane_id=2",
          "highway.ego_speed=15.0", "duration=19.9", "control.kind=brake"]
 WRECK_Y, WRECK_HEADING = 3.3, math.pi / 2
+
+
+@pytest.fixture(autouse=True)
+def highway_idm(monkeypatch):
+    """IDM as highway-env defines it: intersection-v0's reset sets IDMVehicle's jam distance
+    and comfort accelerations for the whole process (highway-env 1.12), and an earlier test
+    may have run one."""
+    monkeypatch.setattr(IDMVehicle, "DISTANCE_WANTED", 5.0 + ControlledVehicle.LENGTH)
+    monkeypatch.setattr(IDMVehicle, "COMFORT_ACC_MAX", 3.0)
+    monkeypatch.setattr(IDMVehicle, "COMFORT_ACC_MIN", -5.0)
 
 
 def test_a_turned_car_covers_the_lanes_its_body_reaches():
