@@ -177,3 +177,21 @@ def test_observation_holds_the_recovery_errors():
     st = injection(env).takeover.state
     assert e_y > 0.5 and vy == pytest.approx(st.vy, rel=1e-6) and wz == pytest.approx(st.wz)
     assert math.isfinite(e_psi)
+
+
+def test_an_environment_that_retunes_the_drivers_does_not_change_the_next_one():
+    """intersection-v0 sets IDMVehicle's jam distance and comfort accelerations on the class
+    at its reset; a highway-env environment made after it drives highway-env's own drivers."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from postcrash.highway.making import make
+
+    make("highway-fast-v0", "test").close()
+    before = (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX, IDMVehicle.COMFORT_ACC_MIN)
+    env = make("intersection-v0", "test")
+    env.reset(seed=1)
+    assert (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX) == (7, 6)
+    env.close()
+    make("highway-fast-v0", "test").close()
+    assert (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX,
+            IDMVehicle.COMFORT_ACC_MIN) == before

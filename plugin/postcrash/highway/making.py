@@ -109,6 +109,7 @@ def make(env_id: str, source: str, **kwargs: Any) -> gymnasium.Env:
     problem = env_problem(env_id)
     if problem is not None:
         raise InputError(f"{source}: highway.env = {env_id!r}: expected {problem}")
+    restore_behaviour()
     with warnings.catch_warnings():
         # "roundabout-v0 is out of date": the scenario names the version it means.
         warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
@@ -119,6 +120,28 @@ def make(env_id: str, source: str, **kwargs: Any) -> gymnasium.Env:
             if refusal is None:
                 raise
             raise refusal from e
+
+
+_BEHAVIOUR: dict[type, dict[str, float]] = {}
+
+
+def restore_behaviour() -> None:
+    """The traffic's driver models as highway-env defines them. An environment may set them on
+    the class at its reset (intersection-v0: ``IDMVehicle.DISTANCE_WANTED = 7`` and its comfort
+    accelerations), and they would stay so for every environment made after it in the process
+    (a batch worker's next run): each make starts from the values first seen."""
+    from highway_env.vehicle import behavior
+
+    classes = [c for c in vars(behavior).values()
+               if isinstance(c, type) and c.__module__ == behavior.__name__]
+    for cls in classes:
+        numbers = {k: v for k, v in vars(cls).items()
+                   if k.isupper() and isinstance(v, int | float) and not isinstance(v, bool)}
+        first = _BEHAVIOUR.setdefault(cls, numbers)
+        for name in set(numbers) - set(first):
+            delattr(cls, name)
+        for name, value in first.items():
+            setattr(cls, name, value)
 
 
 def missing_package_error(where: str, env_id: str,
