@@ -100,7 +100,7 @@ def test_a_window_too_short_to_hold_is_unknown_in_a_row_as_in_a_single_run(tmp_p
     ("impacts_case2", 2000, ["collision.vy0", "collision.wz0"]),
     ("vehicles", 200, ["vehicle.preset", "vehicle.mass_scale"]),
     ("sumo_density", 40, ["sumo.scale", "sumo.seed"]),
-    ("multi_event", 160, ["sumo.seed", "collision.striker.speed", "collision.striker.heading_deg",
+    ("multi_event", 1040, ["sumo.seed", "collision.striker.speed", "collision.striker.heading_deg",
                           "collision.striker.mass", "collision.striker.offset_m",
                           "control.kind"]),
     ("controllers", 10000, ["collision.vy0", "collision.wz0", "control.kind"]),
