@@ -58,6 +58,9 @@ def test_a_forked_run_is_the_cold_run(cold_and_forked):
     run = table.column("run_id")[0].as_py()
     fcd = pq.read_table(folder / "fork" / "runs" / run / "fcd.parquet")
     assert fcd.num_rows > 1000
+    for path in (folder / "fork" / "runs").glob("*/fcd.parquet"):  # no wreck's stand-ins
+        ids = pq.read_table(path, columns=["vehicle_id"]).column("vehicle_id").to_pylist()
+        assert not [i for i in ids if i and i.startswith("postcrash.blocker.")], path
     result = bench.compare(folder / "cold", folder / "fork")
     assert result["runs"] == RUNS
     assert result["differing_runs"] == [], result

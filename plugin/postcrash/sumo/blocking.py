@@ -36,7 +36,6 @@ REACTION_S = 2.0
 _SHORTEST_M = 0.1  # m, a blocker's least length
 _CLEAR_M = 0.05  # m between a wreck's SUMO body and the blocker behind it
 _STOP_S = 1e6  # a wreck's blockers stay for the rest of the simulation
-_SERIAL = itertools.count()  # blocker ids are never reused (``Blockers._place``)
 # SUMO's devices a blocker must not carry: it is no traffic.
 _NO_DEVICES = ("fcd", "tripinfo", "ssm", "rerouting", "emissions", "battery")
 
@@ -206,6 +205,10 @@ class Blockers:
         self.placed: dict[str, str] = {}  # lane id: blocker id
         self.stopped = False
         self._slow_since: dict[str, float] = {}  # lane id: since when it is slow there (s)
+        # Blocker ids are never reused (``_place``), and depend on this run alone, not on the
+        # runs a process made before it: numbered from the step these blockers began.
+        self._serial = itertools.count()
+        self._since_ms = round(sim.simulation.getTime() * 1000.0)
 
     @property
     def ids(self) -> set[str]:
@@ -274,7 +277,7 @@ class Blockers:
         if bid is None:
             # A new id each time: SUMO removes a vehicle at its next step, and one added under
             # the id of a vehicle it is removing crashes it (libsumo 1.28).
-            bid = f"{BLOCKER_PREFIX}{self.vid}.{lane.id}.{next(_SERIAL)}"
+            bid = f"{BLOCKER_PREFIX}{self.vid}.{lane.id}.{self._since_ms}.{next(self._serial)}"
             route = f"{BLOCKER_PREFIX}{lane.edge}"
             _ensure_type(self.sim)
             if route not in self.sim.route.getIDList():

@@ -67,6 +67,11 @@ class Recovery(StepListener):
         self._headings: dict[str, tuple[float, float]] = {}  # a host vehicle's last (t, ψ)
         self._inertia: dict[str, tuple[float, float]] = {}
 
+    def note_arrival(self, label: float) -> None:
+        """The struck vehicle arrived at ``label``, before its impact (a run forked from a warm
+        process learns it from there: sumo/forked.py)."""
+        self._arrived.setdefault(self.vehicle, label)
+
     @property
     def run(self) -> EgoRun | None:
         """The struck vehicle's run, from its impact on."""

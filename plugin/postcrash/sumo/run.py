@@ -12,6 +12,7 @@ from postcrash import costs
 from postcrash.errors import InputError
 from postcrash.scenario import Scenario
 from postcrash.sumo import forked, host, warmup
+from postcrash.sumo.blocking import BLOCKER_PREFIX, is_blocker
 from postcrash.sumo.recovery import Recovery
 from postcrash.sumo.window import check_windows, end_named, step_on
 
@@ -46,7 +47,7 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
     if warm is not None:
         for recovery in recoveries:  # as a Recovery notes them before its impact
             if recovery.vehicle in warm.arrived:
-                recovery._arrived.setdefault(recovery.vehicle, warm.arrived[recovery.vehicle])
+                recovery.note_arrival(warm.arrived[recovery.vehicle])
     if scenario.sumo.end_s is not None:
         for recovery in recoveries:
             recovery.last_label = round(scenario.sumo.end_s - scenario.sumo.step, 9)
@@ -65,6 +66,7 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
     if warm is not None:
         warm.collect(folder)
     host.name_outputs_in(folder)
+    _drop_blockers(folder / "fcd.parquet")
     for recovery in recoveries:
         if not recovery.started:
             # The simulation ended before its impact: there was no vehicle to strike.
@@ -72,6 +74,24 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
         recovery.min_ttc_s = ssm_min_ttc(folder / "ssm.xml", recovery.vehicle, recovery.time,
                                          recovery.end_time)
     return recoveries
+
+
+def _drop_blockers(path: Path) -> None:
+    """The FCD without postcrash's blockers (stand-ins for a wreck in the lanes it covers,
+    blocking.py: no traffic), rewritten only where it has any."""
+    if not path.exists():
+        return
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    ids = pq.read_table(path, columns=["vehicle_id"]).column("vehicle_id")
+    blockers = pc.fill_null(pc.starts_with(ids, BLOCKER_PREFIX), False)  # null: a bare step
+    if not pc.any(blockers).as_py():
+        return
+    table = pq.read_table(path)
+    part = path.with_name(f".{path.name}.part")
+    pq.write_table(table.filter(pc.invert(blockers)), part)
+    part.replace(path)
 
 
 def ssm_min_ttc(path: Path, vehicle: str, since: float, until: float | None) -> float | None:
@@ -83,6 +103,8 @@ def ssm_min_ttc(path: Path, vehicle: str, since: float, until: float | None) -> 
     for conflict in ET.parse(path).getroot().iter("conflict"):
         if vehicle not in (conflict.get("ego"), conflict.get("foe")):
             continue
+        if any(is_blocker(conflict.get(side) or "") for side in ("ego", "foe")):
+            continue  # a wreck's stand-in in a lane it covers, not traffic (blocking.py)
         for m in conflict.iter("minTTC"):
             value, time = m.get("value"), m.get("time")
             if value in (None, "NA") or time in (None, "NA") or float(time) < since - 1e-9:
