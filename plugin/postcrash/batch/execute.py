@@ -80,35 +80,42 @@ def run_model_pipelined(chunks: list[list], make_item, source: str, base: str, t
 
 
 def run_in_pool(tasks: list[Task], fn, on_rows, workers: int) -> None:
-    """A pool of ``workers`` processes, each running one task at a time and reused."""
+    """A pool of ``workers`` processes, each running one task at a time and reused. No more
+    tasks are given to the pool than it runs at once, so a worker that dies breaks only the
+    tasks it and the others were running: those go again, the rest were never started."""
     attempts = {id(t): 0 for t in tasks}
-    pending = list(tasks)
+    pending = list(reversed(tasks))  # popped from the end: in order
     context = multiprocessing.get_context("spawn")
     while pending:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
         futures = {}
+        broken = []
         try:
-            for task in pending:
-                attempts[id(task)] += 1
-                futures[pool.submit(fn, task)] = task
-            pending = []
-            while futures:
+            while pending or futures:
+                while pending and len(futures) < workers and not broken:
+                    task = pending.pop()
+                    attempts[id(task)] += 1
+                    futures[pool.submit(fn, task)] = task
+                if not futures:
+                    break
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
                 for future in done:
                     task = futures.pop(future)
                     try:
                         on_rows(future.result())
                     except BrokenProcessPool:
-                        pending.append(task)
+                        broken.append(task)
             pool.shutdown()
         except BaseException:
             _stop(pool)
             raise
         # A dead worker breaks the pool and every task in it: run them again, up to a limit.
-        for task in [t for t in pending if attempts[id(t)] >= MAX_ATTEMPTS]:
-            pending.remove(task)
-            on_rows([error_row(item, f"a worker process died running it {MAX_ATTEMPTS} times")
-                     for item in task.items])
+        for task in broken:
+            if attempts[id(task)] >= MAX_ATTEMPTS:
+                on_rows([error_row(item, f"a worker process died running it {MAX_ATTEMPTS} "
+                                         "times") for item in task.items])
+            else:
+                pending.append(task)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:

@@ -12,7 +12,8 @@ others wait), and it ends when it has been idle for ``IDLE_S`` or the batch ends
 It is a fresh interpreter, one thread (its numeric libraries told so), so that ``fork()`` in it
 is sound even where the worker is a Dask worker with threads of its own. Where a warm process
 cannot be had (it fails to start, or dies), the run goes cold, from SUMO's start: the same
-result, later.
+result, later. A run whose own process dies (a crash in libsumo, say) is a row with its error:
+from SUMO's start it would kill the worker the same way.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import traceback
 import uuid
 from pathlib import Path
 
-from postcrash.batch.runs import Item, run_host_item
+from postcrash.batch.runs import Item, error_row, run_host_item
 from postcrash.runner import run_scenario
 from postcrash.scenario import validate
 from postcrash.sumo import forked
@@ -102,19 +103,23 @@ def run_item(item: Item, source: str, base: str, keep: str | None,
     base = str(Path(base).resolve())  # a child works in the warm process's folder
     keep = None if keep is None else str(Path(keep).resolve())
     key = _key(item, source, base) if warm_dir is not None else None
-    row = None
-    if key is not None:
-        conn = _connection(Path(warm_dir), key, item, source, base)
-        if conn is not None:
-            row = _forked_run(conn, key, item, source, base, keep)
-    if row is None:  # no warm process, or its child died: the run from SUMO's start
+    conn = _connection(Path(warm_dir), key, item, source, base) if key is not None else None
+    if conn is None:  # no warm process: the run from SUMO's start
         return run_host_item(item, source, base, keep, warm_cache)
+    row, answer = _forked_run(conn, key, item, source, base, keep)
+    if answer is None:  # the warm process is gone: the run from SUMO's start
+        return run_host_item(item, source, base, keep, warm_cache)
+    if row is None:  # the run itself died (it would kill a worker the same way)
+        return error_row(item, f"the run's process died ({answer[1]})",
+                         time.perf_counter() - start)
     row["wall_s"] = time.perf_counter() - start
     return row
 
 
 def _forked_run(conn: socket.socket, key: str, item: Item, source: str, base: str,
-                keep: str | None) -> dict | None:
+                keep: str | None) -> tuple[dict | None, tuple | None]:
+    """The row the warm process's child left, and the warm process's answer (None if it is
+    gone)."""
     with tempfile.TemporaryDirectory(prefix="postcrash-row-") as tmp:
         path = Path(tmp) / "row.pickle"
         try:
@@ -122,10 +127,11 @@ def _forked_run(conn: socket.socket, key: str, item: Item, source: str, base: st
             answer = _message(conn)
         except OSError:
             answer = None
-        if answer is None:  # the warm process is gone
+        if answer is None:
             _connections.pop(key, None)
             conn.close()
-        return pickle.loads(path.read_bytes()) if path.exists() else None
+        row = pickle.loads(path.read_bytes()) if path.exists() else None
+        return row, answer
 
 
 def _connection(folder: Path, key: str, item: Item, source: str,
