@@ -1,5 +1,3 @@
-import sys
+from postcrash.cli import entry
 
-from postcrash.cli import main
-
-sys.exit(main())
+entry()

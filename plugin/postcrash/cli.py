@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import traceback
 from collections.abc import Sequence
@@ -107,6 +108,17 @@ def _parser() -> argparse.ArgumentParser:
     paper.add_argument("-o", "--output", type=Path, required=True, help="folder to write")
     paper.add_argument("--overwrite", action="store_true", help=overwrite)
     return parser
+
+
+def entry() -> None:
+    """The ``postcrash`` command: ``main``, then out of the process at once. Everything a
+    command writes is closed by then (its workers, a Dask cluster and warm processes ended);
+    the interpreter's own teardown (numba's kernels, matplotlib, libsumo) writes nothing and
+    took half a second of every run."""
+    status = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
