@@ -142,3 +142,16 @@ def test_points_that_differ_in_two_keys_are_not_compared():
     assert [(c["varies"], c["pairs"]) for c in pairs] == [
         ("vehicle.preset", 8), ("control.kind", 7), ("control.kind", 7), ("vehicle.preset", 7)]
     assert "paired" not in summary(tiny(), {"control.kind": ["none", "brake"]}, runs=1)
+
+
+def test_the_printed_share_is_that_of_its_interval_and_of_report_md():
+    """"none" has 8 finished runs, one of unknown recovery: its line gives 2 of the 7 known,
+    28.6 %, with the interval of those 7, as report.md's cell does."""
+    from postcrash.batch.tables import group_lines, report_markdown
+
+    result = summary(tiny(), {"control.kind": ["none", "brake"]})
+    line = next(x for x in group_lines(result) if x.startswith("control.kind=none:"))
+    ci = intervals.wilson(2, 7)
+    text = f"{100 * ci[0]:.1f} to {100 * ci[1]:.1f} %"
+    assert line.startswith(f"control.kind=none: recovered 28.6 % (2 of 7 known; 95 % CI {text})")
+    assert f"| none | 8 | 28.6 ({text[:-2]}) [n = 7] |" in report_markdown(result, "tiny")

@@ -115,10 +115,14 @@ def _said(entry: Mapping, unit: str = "") -> str:
 
 def _group_line(group: dict) -> str:
     done, p50 = group["finished"], group["time_to_recovery_s"]["p50"]
-    ci = group["intervals"]["recovered_fraction"]["ci95"]
+    # The share, its count and its interval of the same runs: those whose recovery is known
+    # (a window too short to show the hold is neither), as report.md gives them.
+    share = group["intervals"]["recovered_fraction"]
+    k, n, ci = share["k"], share["n"], share["ci95"]
+    known = "" if n == done else " known"
     text = f"{point_label(group['point'])}: recovered " + (
-        f"{percent(group['recovered'], done)} % ({group['recovered']} of {done}"
-        + (f"; 95 % CI {interval(ci, 100.0, 1)} %)" if ci else ")") if done else "-")
+        f"{percent(k, n)} % ({k} of {n}{known}"
+        + (f"; 95 % CI {interval(ci, 100.0, 1)} %)" if ci else ")") if n else "-")
     text += ", median time to recovery " + (f"{p50:.1f} s" if p50 is not None else "-")
     within = group["peak_within"]
     if within["lane"] is not None:
