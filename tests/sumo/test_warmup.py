@@ -123,3 +123,15 @@ def test_a_state_is_named_by_what_the_traffic_depends_on(tmp_path):
     assert key("control.kind=brake", "collision.striker.speed=19.0") == base
     assert key("sumo.seed=7") != base
     assert key("collision.time=130.0") != base
+
+
+def test_two_workers_warm_two_keys_up_side_by_side():
+    """A batch's runs by key, two keys at a time a run of each in turn: the first two runs
+    start two warm processes, no worker waits for the other's."""
+    from postcrash.batch.warm import in_turn
+
+    seeds = [1, 1, 2, 2, 2, 3, 1, 4]
+    items = [(i, f"r{i}", {"sumo": {"seed": s}}, {}) for i, s in enumerate(seeds)]
+    order = [(i, seeds[i]) for i, *_ in in_turn(items, 2)]
+    assert order == [(0, 1), (2, 2), (1, 1), (3, 2), (6, 1), (4, 2), (5, 3), (7, 4)]
+    assert sorted(in_turn(items, 3)) == sorted(items)

@@ -80,7 +80,7 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         items = [experiment.item(r) for r in todo]
         warm_dir = None
         if experiment.base.backend == "sumo":  # runs of one traffic together (batch/warm.py)
-            items.sort(key=warm.affinity)
+            items = warm.in_turn(items, workers)
             warm_dir = warm.new_dir()
         tasks = execute.tasks_for(items, size)
         try:

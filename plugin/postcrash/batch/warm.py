@@ -207,6 +207,24 @@ def affinity(item: Item) -> str:
                                           if isinstance(e, dict)]], sort_keys=True, default=str)
 
 
+def in_turn(items: list[Item], workers: int) -> list[Item]:
+    """Runs ordered by ``affinity``, then taken ``workers`` keys at a time, a run of each in
+    turn: the workers warm as many keys up side by side, rather than all wait for one."""
+    groups: list[list[Item]] = []
+    for item in sorted(items, key=affinity):
+        if groups and affinity(groups[-1][0]) == affinity(item):
+            groups[-1].append(item)
+        else:
+            groups.append([item])
+    step = max(1, workers)
+    ordered = []
+    for i in range(0, len(groups), step):
+        together = groups[i:i + step]
+        for k in range(max(len(g) for g in together)):
+            ordered.extend(g[k] for g in together if k < len(g))
+    return ordered
+
+
 # The warm process ---------------------------------------------------------------------------
 
 def serve(folder: str, key: str) -> None:
