@@ -67,7 +67,7 @@ class SumoSection(Section):
     warmup: Literal["fork", "state", "cold"] = Field(
         "fork", description=(
             "How a batch run reaches its impact. `fork`: the traffic before it is simulated "
-            "once per worker, network, routes, options, seed and impact time, and each run "
+            "once a machine per network, routes, options, seed and impact time, and each run "
             "forked from there: the cold run's results, bit for bit. `state`: from SUMO's "
             "saved state, shared across batches, but with the sublane model not the cold "
             "run's results. `cold`: every run from SUMO's start "
