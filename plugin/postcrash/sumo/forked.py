@@ -26,7 +26,7 @@ from types import ModuleType
 
 from postcrash.scenario import Scenario
 from postcrash.sumo import host, warmup
-from postcrash.sumo.window import step_on
+from postcrash.sumo.window import step_label, step_on
 
 
 def vehicles(scenario: Scenario) -> tuple[list[str], list[str]]:
@@ -109,11 +109,11 @@ def warm_up(scenario: Scenario, source: str) -> Warm:
     warm = Warm(sim, folder)
     dt = scenario.sumo.step
 
-    def note_arrivals() -> None:
+    def note_arrivals() -> None:  # as a Recovery does before its impact
+        arrived = sim.simulation.getArrivedIDList()
         for vid in watched:
-            if vid in sim.simulation.getArrivedIDList():
-                warm.arrived.setdefault(vid, round(round((sim.simulation.getTime() - dt) / dt)
-                                                   * dt, 9))
+            if vid in arrived:
+                warm.arrived.setdefault(vid, step_label(sim, dt))
 
     warm.ended = step_on(sim, scenario, None, until=time, each=note_arrivals)
     warm.files = {fd: name for fd, name in _open_files().items() if fd not in before}

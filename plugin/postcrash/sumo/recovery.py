@@ -31,6 +31,7 @@ from postcrash.scene import HostBody, Scene, primary_record
 from postcrash.sumo.blocking import is_blocker
 from postcrash.sumo.frames import from_sumo
 from postcrash.sumo.vehicle import EgoRun, cg_to_front
+from postcrash.sumo.window import step_label
 from postcrash.takeover import EgoState
 
 # An impact record's key: how long the striking vehicle had the standing wreck it struck in
@@ -119,7 +120,7 @@ class Recovery(StepListener):
             clock.listeners_s += time.perf_counter() - start
 
     def _step(self) -> bool:
-        label = _label(self.sim, self._dt)
+        label = step_label(self.sim, self._dt)
         if self._label is not None and label > self._label + 1.5 * self._dt and (
                 self.run is not None or label > self.time + 0.5 * self._dt):
             raise RuntimeError(
@@ -349,11 +350,6 @@ def _in_sight(records: list[dict[str, object]], wrecks: dict[str, EgoRun]) -> No
         wreck, striker = (a, b) if a in wrecks else (b, a) if b in wrecks else (None, None)
         r[WRECK_IN_SIGHT] = None if wreck is None else wrecks[wreck].sight.seconds(
             striker, r["time_s"])
-
-
-def _label(sim, dt: float) -> float:
-    """The time SUMO's outputs give the state now reported, on the grid of steps."""
-    return round(round((sim.simulation.getTime() - dt) / dt) * dt, 9)
 
 
 def _route_vehicles(route_files: list[str]) -> dict[str, str]:

@@ -66,6 +66,11 @@ def attached_end(sim) -> float | None:
     return end if end >= 0.0 else None
 
 
+def step_label(sim, dt: float) -> float:
+    """The time SUMO's outputs give the state now reported, on the grid of steps."""
+    return round(round((sim.simulation.getTime() - dt) / dt) * dt, 9)
+
+
 def step_on(sim, scenario: Scenario, clock, until: float | None = None,
             each=None) -> bool:
     """Step SUMO as ``postcrash run`` does, to SUMO's own end (its end time, or when its
