@@ -135,3 +135,63 @@ def test_two_workers_warm_two_keys_up_side_by_side():
     order = [(i, seeds[i]) for i, *_ in in_turn(items, 2)]
     assert order == [(0, 1), (2, 2), (1, 1), (3, 2), (6, 1), (4, 2), (5, 3), (7, 4)]
     assert sorted(in_turn(items, 3)) == sorted(items)
+
+
+def _parent(pid: int) -> int:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(status.split("PPid:")[1].split()[0])
+
+
+def _state(pid: int) -> str | None:
+    try:
+        return Path(f"/proc/{pid}/status").read_text().split("State:")[1].split()[0]
+    except OSError:
+        return None
+
+
+def test_one_zygote_forks_every_key_and_another_takes_over_if_it_dies(tmp_path):
+    """Two keys' warm processes are children of one zygote; after a SIGKILL of it, the next
+    key's comes from a new one; every run is still the cold run's."""
+    import os
+    import signal
+    import time
+
+    from postcrash.batch import warm
+    from postcrash.batch.experiment import load_experiment
+    from postcrash.batch.runs import run_host_item
+    from postcrash.batch.store import TIMING_COLUMNS
+
+    path = bench.cut_experiment(tmp_path, 40, "fork", keep=False)
+    experiment = load_experiment(path)
+    items, seeds = [], []
+    for run in experiment.plan():
+        item = experiment.item(run)
+        seed = item[2]["sumo"]["seed"]
+        if seed not in seeds and item[2]["control"]["kind"] == "feedback":
+            items.append(item)
+            seeds.append(seed)
+    items = items[:3]
+    base = str(experiment.base_path.parent)
+    folder = tmp_path / "warm"
+    zygotes, parents, rows = [], [], []
+    try:
+        for i, item in enumerate(items):
+            if i == 2:
+                os.kill(zygotes[-1], signal.SIGKILL)
+                while _state(zygotes[-1]) not in ("Z", None):  # a zombie: it is gone
+                    time.sleep(0.01)
+            rows.append(warm.run_item(item, str(path), base, None, None, str(folder)))
+            zygotes.append(int((folder / "zygote.pid").read_text()))
+            key = warm._key(item, str(path), base)
+            parents.append(_parent(int((folder / f"{key}.pid").read_text())))
+    finally:
+        warm.end_all(str(folder))
+    assert parents[:2] == [zygotes[0]] * 2
+    assert zygotes[2] != zygotes[0] and parents[2] == zygotes[2]
+    for item, row in zip(items, rows, strict=True):
+        cold = run_host_item((*item[:2], {**item[2], "sumo": {**item[2]["sumo"],
+                                                             "warmup": "cold"}}, item[3]),
+                             str(path), base, None)
+        same = [k for k in row if k not in TIMING_COLUMNS and k != "sumo.warmup"]
+        assert {k: row[k] for k in same} == {k: cold.get(k) for k in same}
+    assert not folder.exists()

@@ -82,6 +82,8 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         if experiment.base.backend == "sumo":  # runs of one traffic together (batch/warm.py)
             items = warm.in_turn(items, workers)
             warm_dir = warm.new_dir()
+            if dask in (None, "local"):  # the workers run on this machine
+                warm.prestart(warm_dir)
         tasks = execute.tasks_for(items, size)
         try:
             if dask is not None:

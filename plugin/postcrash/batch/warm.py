@@ -9,8 +9,11 @@ one machine share it: it listens on a Unix socket named by the key in the batch'
 sockets (``warm_dir``), the first worker to need it starts it (a lock on the key makes the
 others wait), and it ends when it has been idle for ``IDLE_S`` or the batch ends.
 
-It is a fresh interpreter, one thread (its numeric libraries told so), so that ``fork()`` in it
-is sound even where the worker is a Dask worker with threads of its own. Where a warm process
+Each is forked from the machine's *zygote*: a fresh interpreter, one thread (its numeric
+libraries told so), with postcrash, libsumo and pyarrow imported and the runs' numba kernels
+loaded, started by the first worker to need a warm process. ``fork()`` in it is sound even
+where the worker is a Dask worker with threads of its own, and a key's warm process costs only
+its SUMO's start and steps to the impact. Where a warm process
 cannot be had (it fails to start, or dies), the run goes cold, from SUMO's start: the same
 result, later. A run whose own process dies (a crash in libsumo, say) is a row with its error:
 from SUMO's start it would kill the worker the same way.
@@ -30,6 +33,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
 import uuid
@@ -54,8 +58,23 @@ def new_dir() -> str:
     return str(Path(tempfile.gettempdir()) / f"postcrash-warm-{uuid.uuid4().hex[:12]}")
 
 
+def prestart(warm_dir: str) -> None:
+    """Start this machine's zygote now, in the background, while the workers start (a batch
+    whose workers run here)."""
+    folder = Path(warm_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def start() -> None:
+        conn = _zygote(folder)
+        if conn is not None:
+            conn.close()
+
+    threading.Thread(target=start, name="postcrash-zygote", daemon=True).start()
+
+
 def end_all(warm_dir: str) -> None:
-    """The batch is over: its warm processes on this machine end, their folder goes."""
+    """The batch is over: its zygote and warm processes on this machine end, their folder
+    goes."""
     folder = Path(warm_dir)
     for pid_file in folder.glob("*.pid"):
         try:
@@ -167,20 +186,58 @@ def _connect(address: Path) -> socket.socket | None:
 
 
 def _start(folder: Path, key: str, item: Item, source: str, base: str) -> None:
-    """Start the key's warm process and wait until it listens or has failed (``.failed``)."""
-    first = folder / f"{key}.first"
-    first.write_bytes(pickle.dumps((item, source, base)))
-    process = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from postcrash.batch.warm import serve; "
-         "serve(sys.argv[1], sys.argv[2])", str(folder), key],
-        stdin=subprocess.DEVNULL, env={**os.environ, **ONE_THREAD})
+    """Have the machine's zygote fork the key's warm process, and wait until that listens or
+    has failed (``.failed``)."""
+    failed = folder / f"{key}.failed"
+    (folder / f"{key}.first").write_bytes(pickle.dumps((item, source, base)))
+    zygote = _zygote(folder)
+    if zygote is None:
+        failed.write_text("the zygote did not start")
+        return
+    with zygote:
+        try:
+            _send(zygote, key)
+            answer = _message(zygote)
+        except OSError:
+            answer = None
+    if answer is None:
+        failed.write_text("the zygote ended before it forked")
+        return
     deadline = time.monotonic() + START_TIMEOUT_S
     while not (folder / f"{key}.sock").exists():
-        if process.poll() is not None or time.monotonic() > deadline:
-            if not (folder / f"{key}.failed").exists():
-                (folder / f"{key}.failed").write_text("it ended before it listened")
+        if failed.exists():
             return
-        time.sleep(0.05)
+        if time.monotonic() > deadline:
+            failed.write_text(f"it did not listen within {START_TIMEOUT_S:.0f} s")
+            return
+        time.sleep(0.02)
+
+
+def _zygote(folder: Path) -> socket.socket | None:
+    """A connection to the machine's zygote, started if no worker has (under a lock); None
+    where it cannot be had."""
+    address = folder / "zygote.sock"
+    conn = _connect(address)
+    if conn is not None:
+        return conn
+    with open(folder / "zygote.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        conn = _connect(address)
+        if conn is not None or (folder / "zygote.failed").exists():
+            return conn
+        address.unlink(missing_ok=True)  # a killed zygote's
+        process = subprocess.Popen(
+            [sys.executable, "-c", "import sys; from postcrash.batch.warm import zygote; "
+             "zygote(sys.argv[1])", str(folder)],
+            stdin=subprocess.DEVNULL, env={**os.environ, **ONE_THREAD})
+        (folder / "zygote.pid").write_text(str(process.pid))  # end_all's, from now on
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not address.exists():
+            if process.poll() is not None or time.monotonic() > deadline:
+                (folder / "zygote.failed").write_text("it ended before it listened")
+                return None
+            time.sleep(0.02)
+        return _connect(address)
 
 
 def _key(item: Item, source: str, base: str) -> str | None:
@@ -225,14 +282,107 @@ def in_turn(items: list[Item], workers: int) -> list[Item]:
     return ordered
 
 
-# The warm process ---------------------------------------------------------------------------
+# The zygote ------------------------------------------------------------------------------
 
-def serve(folder: str, key: str) -> None:
-    """The warm process of ``key``: its socket, pid and the first run in ``folder``. It never
-    returns."""
+def zygote(folder: str) -> None:
+    """The machine's zygote: it forks a warm process for every key a worker names, on
+    ``folder``'s ``zygote.sock``, and ends when it has had no warm process for ``IDLE_S``.
+    It never returns."""
     code = 0
     try:
-        _serve(Path(folder), key)
+        _zygote_loop(Path(folder))
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def _zygote_loop(folder: Path) -> None:
+    import postcrash.sumo.run  # noqa: F401  (here once, not in every warm process or run)
+
+    if not folder.is_dir():  # the batch ended meanwhile
+        return
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    part = folder / ".zygote.sock"
+    listener.bind(str(part))
+    listener.listen(64)
+    os.replace(part, folder / "zygote.sock")
+    loaded: set[str] = set()
+    children: dict[int, str] = {}
+    idle_since = time.monotonic()
+    try:
+        while True:
+            listener.settimeout(0.05)
+            try:
+                conn, _ = listener.accept()
+            except TimeoutError:
+                conn = None
+            if conn is not None:
+                with conn:
+                    conn.settimeout(None)
+                    key = _message(conn)
+                    if isinstance(key, str):
+                        pid = _fork_warm(folder, key, loaded, listener)
+                        if pid is not None:
+                            children[pid] = key
+                        _send(conn, "forked" if pid is not None else "failed")
+            _reap(folder, children)
+            if children:
+                idle_since = time.monotonic()
+            elif time.monotonic() - idle_since > IDLE_S:
+                return
+    finally:
+        for name in ("zygote.sock", "zygote.pid"):
+            (folder / name).unlink(missing_ok=True)
+
+
+def _fork_warm(folder: Path, key: str, loaded: set[str], listener: socket.socket) -> int | None:
+    """Fork the key's warm process (its first run's numba kernels loaded here first, for every
+    later key too); None where it cannot be forked (``.failed`` says why)."""
+    try:
+        item, _, base = pickle.loads((folder / f"{key}.first").read_bytes())
+        _preload(item[2], base, loaded)
+    except Exception:  # the warm process reports on its scenario: here it costs only time
+        traceback.print_exc()
+    threads = len(os.listdir("/proc/self/task"))
+    if threads > 1:  # a fork would copy this thread alone
+        (folder / f"{key}.failed").write_text(f"the zygote has {threads} threads")
+        return None
+    pid = os.fork()
+    if pid == 0:
+        listener.close()
+        serve(str(folder), key, loaded)
+    return pid
+
+
+def _reap(folder: Path, children: dict[int, str]) -> None:
+    """The warm processes that ended; one that ended before it listened has failed."""
+    while children:
+        try:
+            pid, status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            children.clear()
+            return
+        if pid == 0:
+            return
+        key = children.pop(pid, None)
+        if key is not None and not (folder / f"{key}.sock").exists():
+            failed = folder / f"{key}.failed"
+            if not failed.exists():
+                failed.write_text(f"it ended before it listened ({_status(status)})")
+
+
+# The warm process ---------------------------------------------------------------------------
+
+def serve(folder: str, key: str, loaded: set[str] | None = None) -> None:
+    """The warm process of ``key`` (forked from the zygote, which loaded the kernels named in
+    ``loaded``): its socket, pid and the first run in ``folder``. It never returns."""
+    code = 0
+    try:
+        _serve(Path(folder), key, set() if loaded is None else loaded)
     except BaseException:
         traceback.print_exc()
         code = 1
@@ -243,9 +393,7 @@ def serve(folder: str, key: str) -> None:
         os._exit(code)
 
 
-def _serve(folder: Path, key: str) -> None:
-    import postcrash.sumo.run  # noqa: F401  (here once, not in every child)
-
+def _serve(folder: Path, key: str, loaded: set[str]) -> None:
     (folder / f"{key}.pid").write_text(str(os.getpid()))
     item, source, base = pickle.loads((folder / f"{key}.first").read_bytes())
     work = folder / f"{key}.d"  # SUMO's own outputs: the batch's end removes them
@@ -263,20 +411,19 @@ def _serve(folder: Path, key: str) -> None:
         listener.bind(str(part))
         listener.listen(64)
         os.replace(part, folder / f"{key}.sock")  # whole: workers may connect
-        _loop(listener, warm)
+        _loop(listener, warm, loaded)
     finally:
         shutil.rmtree(work, ignore_errors=True)
         for suffix in (".sock", ".pid"):
             (folder / f"{key}{suffix}").unlink(missing_ok=True)
 
 
-def _loop(listener: socket.socket, warm: forked.Warm) -> None:
+def _loop(listener: socket.socket, warm: forked.Warm, loaded: set[str]) -> None:
     """Fork a child for every run asked for; answer each worker when its child is done; end
     after ``IDLE_S`` with nothing to do."""
     selector = selectors.DefaultSelector()
     selector.register(listener, selectors.EVENT_READ)
     children: dict[int, socket.socket] = {}
-    loaded: set[str] = set()
     idle_since = time.monotonic()
     while True:
         for ready, _ in selector.select(timeout=0.05):

@@ -84,11 +84,14 @@ def _drop_blockers(path: Path) -> None:
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
-    ids = pq.read_table(path, columns=["vehicle_id"]).column("vehicle_id")
-    blockers = pc.fill_null(pc.starts_with(ids, BLOCKER_PREFIX), False)  # null: a bare step
+    # ParquetFile, not read_table: that imports pyarrow.dataset and pandas (0.4 s a run).
+    fcd = pq.ParquetFile(path)
+    ids = fcd.read(columns=["vehicle_id"]).column("vehicle_id")
+    # A null id is a bare step: not a blocker (and_kleene, as fill_null's scalar imports pandas).
+    blockers = pc.and_kleene(pc.is_valid(ids), pc.starts_with(ids, BLOCKER_PREFIX))
     if not pc.any(blockers).as_py():
         return
-    table = pq.read_table(path)
+    table = fcd.read()
     part = path.with_name(f".{path.name}.part")
     pq.write_table(table.filter(pc.invert(blockers)), part)
     part.replace(path)
