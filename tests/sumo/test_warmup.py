@@ -195,3 +195,31 @@ def test_one_zygote_forks_every_key_and_another_takes_over_if_it_dies(tmp_path):
         same = [k for k in row if k not in TIMING_COLUMNS and k != "sumo.warmup"]
         assert {k: row[k] for k in same} == {k: cold.get(k) for k in same}
     assert not folder.exists()
+
+
+def test_a_batch_killed_before_its_end_leaves_nothing_behind(tmp_path, monkeypatch):
+    """No end_all (the batch was SIGKILLed): the warm processes and the zygote end when idle
+    (here after 1 s) and their folder goes with them."""
+    import time
+
+    from postcrash.batch import warm
+    from postcrash.batch.experiment import load_experiment
+
+    monkeypatch.setenv("POSTCRASH_WARM_IDLE_S", "1")
+    path = bench.cut_experiment(tmp_path, 4, "fork", keep=False)
+    experiment = load_experiment(path)
+    item = experiment.item(experiment.plan()[0])
+    folder = tmp_path / "warm"
+    row = warm.run_item(item, str(path), str(experiment.base_path.parent), None, None,
+                        str(folder))
+    assert row["status"] != "error"
+    pids = [int(p.read_text()) for p in folder.glob("*.pid")]
+    assert len(pids) == 2  # the zygote and the key's warm process
+    for conn in warm._connections.values():  # as the worker's death closes them
+        conn.close()
+    warm._connections.clear()
+    deadline = time.monotonic() + 60
+    while folder.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not folder.exists()
+    assert [_state(pid) for pid in pids] in ([None, None], ["Z", None], [None, "Z"], ["Z", "Z"])

@@ -49,7 +49,7 @@ from postcrash.sumo import forked
 ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "NUMBA_NUM_THREADS": "1", "JE_ARROW_MALLOC_CONF": "background_thread:false"}
 # A batch's runs go in the order of their keys: a key's warm process is idle once they are done.
-IDLE_S = 60.0
+IDLE_S = float(os.environ.get("POSTCRASH_WARM_IDLE_S", "60"))
 START_TIMEOUT_S = 600.0
 
 
@@ -110,7 +110,8 @@ def _send(conn: socket.socket, message: object) -> None:
 
 # The worker's side ------------------------------------------------------------------------
 
-_connections: dict[str, socket.socket] = {}
+# By the warm process's socket: a Dask worker outlives its batch, and a warm process its key.
+_connections: dict[Path, socket.socket] = {}
 
 
 def run_item(item: Item, source: str, base: str, keep: str | None,
@@ -125,7 +126,7 @@ def run_item(item: Item, source: str, base: str, keep: str | None,
     conn = _connection(Path(warm_dir), key, item, source, base) if key is not None else None
     if conn is None:  # no warm process: the run from SUMO's start
         return run_host_item(item, source, base, keep, warm_cache)
-    row, answer = _forked_run(conn, key, item, source, base, keep)
+    row, answer = _forked_run(conn, Path(warm_dir) / f"{key}.sock", item, source, base, keep)
     if answer is None:  # the warm process is gone: the run from SUMO's start
         return run_host_item(item, source, base, keep, warm_cache)
     if row is None:  # the run itself died (it would kill a worker the same way)
@@ -135,7 +136,7 @@ def run_item(item: Item, source: str, base: str, keep: str | None,
     return row
 
 
-def _forked_run(conn: socket.socket, key: str, item: Item, source: str, base: str,
+def _forked_run(conn: socket.socket, address: Path, item: Item, source: str, base: str,
                 keep: str | None) -> tuple[dict | None, tuple | None]:
     """The row the warm process's child left, and the warm process's answer (None if it is
     gone)."""
@@ -147,7 +148,7 @@ def _forked_run(conn: socket.socket, key: str, item: Item, source: str, base: st
         except OSError:
             answer = None
         if answer is None:
-            _connections.pop(key, None)
+            _connections.pop(address, None)
             conn.close()
         row = pickle.loads(path.read_bytes()) if path.exists() else None
         return row, answer
@@ -157,10 +158,10 @@ def _connection(folder: Path, key: str, item: Item, source: str,
                 base: str) -> socket.socket | None:
     """This worker's connection to the key's warm process, which it starts if no worker has;
     None where it cannot be had."""
-    if key in _connections:
-        return _connections[key]
-    folder.mkdir(parents=True, exist_ok=True)
     address = folder / f"{key}.sock"
+    if address in _connections:
+        return _connections[address]
+    folder.mkdir(parents=True, exist_ok=True)
     failed = folder / f"{key}.failed"
     conn = _connect(address)
     if conn is None and not failed.exists():
@@ -171,7 +172,7 @@ def _connection(folder: Path, key: str, item: Item, source: str,
                 _start(folder, key, item, source, base)
                 conn = _connect(address)
     if conn is not None:
-        _connections[key] = conn
+        _connections[address] = conn
     return conn
 
 
@@ -286,8 +287,8 @@ def in_turn(items: list[Item], workers: int) -> list[Item]:
 
 def zygote(folder: str) -> None:
     """The machine's zygote: it forks a warm process for every key a worker names, on
-    ``folder``'s ``zygote.sock``, and ends when it has had no warm process for ``IDLE_S``.
-    It never returns."""
+    ``folder``'s ``zygote.sock``, and ends when it has had no warm process for ``IDLE_S``,
+    the folder with it (a batch killed before its end leaves nothing). It never returns."""
     code = 0
     try:
         _zygote_loop(Path(folder))
@@ -333,10 +334,14 @@ def _zygote_loop(folder: Path) -> None:
             if children:
                 idle_since = time.monotonic()
             elif time.monotonic() - idle_since > IDLE_S:
-                return
+                break
     finally:
         for name in ("zygote.sock", "zygote.pid"):
             (folder / name).unlink(missing_ok=True)
+    with open(folder / "zygote.lock", "w") as lock:  # no worker starts another meanwhile
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not any(folder.glob("*.sock")):  # no warm process of another zygote either
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def _fork_warm(folder: Path, key: str, loaded: set[str], listener: socket.socket) -> int | None:
