@@ -219,7 +219,8 @@ def test_a_batch_killed_before_its_end_leaves_nothing_behind(tmp_path, monkeypat
         conn.close()
     warm._connections.clear()
     deadline = time.monotonic() + 60
-    while folder.exists() and time.monotonic() < deadline:
+    while time.monotonic() < deadline and (
+            folder.exists() or any(_state(pid) not in ("Z", None) for pid in pids)):
         time.sleep(0.1)
     assert not folder.exists()
-    assert [_state(pid) for pid in pids] in ([None, None], ["Z", None], [None, "Z"], ["Z", "Z"])
+    assert all(_state(pid) in ("Z", None) for pid in pids)  # ended (a zombie: ended)
