@@ -82,7 +82,7 @@ CASES = [
     ("a-duration-beyond-memory", ["run", CASE1, "-o", "OUT", "--set", "duration=1e9"], 2,
      "duration"),
     ("zero-vx0", ["run", CASE1, "-o", "OUT", "--set", "collision.vx0=0"], 2, "collision.vx0"),
-    ("unknown-kind", ["run", CASE1, "-o", "OUT", "--set", "control.kind=mpc"], 2,
+    ("unknown-kind", ["run", CASE1, "-o", "OUT", "--set", "control.kind=pid"], 2,
      "control.kind"),
     ("unknown-preset", ["run", CASE1, "-o", "OUT", "--set", 'vehicle.preset="nope"'], 2,
      "vehicle.preset"),

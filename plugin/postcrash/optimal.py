@@ -30,7 +30,13 @@ import numpy as np
 
 from postcrash.control import ControlSpec
 from postcrash.metrics import as_record, recovery_metrics
-from postcrash.optimal_model import SMOOTH_MPS, body_rates, frenet_rates
+from postcrash.optimal_model import (
+    SMOOTH_MPS,
+    Limits,
+    actuator_limits,
+    body_rates,
+    frenet_rates,
+)
 from postcrash.path import ReferencePath, wrap_angle
 from postcrash.runner import model_start, model_takeover
 from postcrash.scenario import Scenario
@@ -54,9 +60,6 @@ THRESHOLD_MARGIN = 0.95  # stage 2's thresholds, times this: they hold between n
 # optimum unique where the peak leaves the inputs free; it moves the peak by less than it.
 REGULARISATION = 1e-3
 FORCE_SCALE_N = 1000.0  # the NLP's forces in kN
-# A wheel's longitudinal force stays within this share of its friction circle, so that the
-# saturating tyres keep a lateral capacity to divide by.
-CIRCLE_MARGIN = 0.98
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _OFF = 1e4  # how far a threshold switched off moves its bounds (m, rad, rad/s)
 # IPOPT's acceptable level: 5 iterates in a row within 1e-3 of optimal and of feasible (the
@@ -72,45 +75,15 @@ VX, VY, WZ, EY, EPSI, DELTA = range(6)
 N_STATE = 6
 
 
-@dataclass(frozen=True)
-class Limits:
-    """What the oracle may command: the scenario's actuators (DESIGN §3.6, §3.10)."""
-
-    max_steer_rad: float
-    max_steer_rate_rad_s: float
-    min_force_n: float  # each axle's tractive force F (below 0: braking)
-    max_force_n: float
-    wheel_brake_n: tuple[float, float] | None  # (a front wheel's, a rear wheel's); None: off
-    max_brake_n: float  # each axle's two wheel brakes together (DESIGN §3.10, read per axle)
-    min_speed_mps: float  # the dynamic model's domain (§3.5)
-
-
 def oracle_limits(scenario: Scenario) -> Limits:
     """The steering within the vehicle's limits and the controllers' own (control.max_steer_rad,
     max_steer_rate_rad_s: the paper's vehicle has none, and its linear tyres would let an
     unbounded steering hold any path); each axle's force within the vehicle's limits and, where
     it has none, the friction of the lighter-loaded axle (what a tyre can pass)."""
-    v = scenario.vehicle.params()
     c = scenario.control
-    fzf, fzr = _axle_loads(v.as_tuple())
-    grip = (v.tyre_d if scenario.model.tyres == "pacejka" else 1.0) * v.friction
-    axle = CIRCLE_MARGIN * grip * min(fzf, fzr)
-    wheel = (CIRCLE_MARGIN * grip * fzf / 2.0, CIRCLE_MARGIN * grip * fzr / 2.0) \
-        if c.spec().brakes_wheels() else None
-    return Limits(
-        max_steer_rad=min(c.max_steer_rad, v.max_steer_rad or math.inf),
-        max_steer_rate_rad_s=min(c.max_steer_rate_rad_s, v.max_steer_rate_rad_s or math.inf),
-        min_force_n=-min(v.max_brake_n or math.inf, axle),
-        max_force_n=min(v.max_force_n or math.inf, axle),
-        wheel_brake_n=wheel, max_brake_n=v.max_brake_n or math.inf,
-        min_speed_mps=scenario.model.min_speed)
-
-
-def _axle_loads(p) -> tuple[float, float]:
-    from postcrash.vehicle import LF, LR, G, M
-
-    weight = p[M] * p[G]
-    return weight * p[LR] / (p[LF] + p[LR]), weight * p[LF] / (p[LF] + p[LR])
+    return actuator_limits(scenario.vehicle.params(), scenario.model.tyres, c.max_steer_rad,
+                           c.max_steer_rate_rad_s, c.spec().brakes_wheels(),
+                           scenario.model.min_speed)
 
 
 def grid(duration: float, nodes: int = NODES, first_s: float = FIRST_STEP_S) -> np.ndarray:

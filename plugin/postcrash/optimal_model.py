@@ -12,6 +12,9 @@ pieces that are not differentiable where a car spins, |u| of a patch moving alon
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import casadi as ca
 
 from postcrash.models import _BRAKE_FADE_MPS, FIALA, LINEAR, PACEJKA, TYRE_IDS
@@ -31,8 +34,12 @@ from postcrash.vehicle import (
     TYRE_K,
     G,
     M,
+    VehicleParams,
 )
 
+# A wheel's longitudinal force stays within this share of its friction circle, so that the
+# saturating tyres keep a lateral capacity to divide by.
+CIRCLE_MARGIN = 0.98
 # The NLP's smoothing of |u| (m/s): far below any speed the dynamic model holds at (§3.5).
 SMOOTH_MPS = 0.05
 _CIRCLE_FLOOR = 0.01  # smoothed: the least share of a friction circle left to the lateral force
@@ -147,3 +154,44 @@ def frenet_rates(vx, vy, wz, e_y, e_psi, kappa=0.0):
     κ = 0, s = x, e_y = y, e_ψ = ψ)."""
     s_dot = (vx * ca.cos(e_psi) - vy * ca.sin(e_psi)) / (1.0 - kappa * e_y)
     return s_dot, vx * ca.sin(e_psi) + vy * ca.cos(e_psi), wz - kappa * s_dot
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the oracle or a planner may command: the scenario's actuators (DESIGN §3.6,
+    §3.10)."""
+
+    max_steer_rad: float
+    max_steer_rate_rad_s: float
+    min_force_n: float  # each axle's tractive force F (below 0: braking)
+    max_force_n: float
+    wheel_brake_n: tuple[float, float] | None  # (a front wheel's, a rear wheel's); None: off
+    max_brake_n: float  # each axle's two wheel brakes together (DESIGN §3.10, read per axle)
+    min_speed_mps: float  # the dynamic model's domain (§3.5)
+
+
+def axle_loads(p) -> tuple[float, float]:
+    """(front, rear) static axle loads (N) of parameters ``p`` (``VehicleParams.as_tuple``)."""
+    weight = p[M] * p[G]
+    return weight * p[LR] / (p[LF] + p[LR]), weight * p[LF] / (p[LF] + p[LR])
+
+
+def actuator_limits(v: VehicleParams, tyres: str, max_steer_rad: float,
+                    max_steer_rate_rad_s: float, wheel_brakes: bool,
+                    min_speed_mps: float) -> Limits:
+    """The steering within the vehicle's limits and the controller's own (the paper's vehicle
+    has none, and its linear tyres would let an unbounded steering hold any path); each axle's
+    force within the vehicle's limits and, where it has none, the friction of the
+    lighter-loaded axle (what a tyre can pass); each wheel's brake within its circle."""
+    fzf, fzr = axle_loads(v.as_tuple())
+    grip = (v.tyre_d if tyres == "pacejka" else 1.0) * v.friction
+    axle = CIRCLE_MARGIN * grip * min(fzf, fzr)
+    wheel = (CIRCLE_MARGIN * grip * fzf / 2.0, CIRCLE_MARGIN * grip * fzr / 2.0) \
+        if wheel_brakes else None
+    return Limits(
+        max_steer_rad=min(max_steer_rad, v.max_steer_rad or math.inf),
+        max_steer_rate_rad_s=min(max_steer_rate_rad_s, v.max_steer_rate_rad_s or math.inf),
+        min_force_n=-min(v.max_brake_n or math.inf, axle),
+        max_force_n=min(v.max_force_n or math.inf, axle),
+        wheel_brake_n=wheel, max_brake_n=v.max_brake_n or math.inf,
+        min_speed_mps=min_speed_mps)

@@ -88,6 +88,21 @@ def resolve(control: ControlSpec, *, vehicle: VehicleParams, model: str, start: 
     return tuning.spec, tuning
 
 
+def planner_for(control: ControlSpec, c: np.ndarray, *, vehicle: VehicleParams, model: str,
+                tyres: str, reference: ReferencePath, substep: float, min_speed: float):
+    """The planner of a planned kind (control.layout.PLANNED_KINDS), or None."""
+    if control.kind not in L.PLANNED_KINDS:
+        return None
+    from postcrash.control import mpc
+
+    spec = control.mpc if control.mpc is not None else mpc.MpcSpec()
+    limits = mpc.limits_of(vehicle, tyres, control.max_steer_rad, control.max_steer_rate_rad_s,
+                           control.brakes_wheels(), min_speed)
+    return mpc.Planner(spec, vehicle=vehicle, model=model, tyres=tyres, limits=limits,
+                       reference=reference, period_s=c[L.UPDATE_STEPS] * substep,
+                       vx_ref=float(c[L.VX_REF]), hold_force_n=float(c[L.F_I]))
+
+
 class Takeover:
     def __init__(self, *, vehicle: VehicleParams, model: str, control: ControlSpec,
                  start: EgoState, substep: float, log_interval: float, duration: float,
@@ -120,6 +135,13 @@ class Takeover:
         self._last_kick = -1
         self.message: str | None = None
         self._log = integrate.new_log(round(duration / log_interval) + 1)
+        # A planned kind's updates (control.layout.PLANNED_KINDS) are its planner's.
+        self.planner = planner_for(control, self._control, vehicle=vehicle, model=model,
+                                   tyres=tyres, reference=reference, substep=substep,
+                                   min_speed=min_speed)
+        self._next_plan = 0
+        if self.planner is not None:
+            self._plan_at(0)
         integrate.log_state(self._state, 0, self._h, self._model, self._params, self._control,
                             self._cstate, self._path, self._min_speed, self._log, 0)
         self._rows = 1
@@ -166,7 +188,29 @@ class Takeover:
 
     def advance_steps(self, n: int) -> EgoState:
         """Integrate n sub-steps and return the state at their end (``advance`` by steps:
-        the same kernel, so any split of a stretch gives the same states bit for bit)."""
+        the same kernel, so any split of a stretch gives the same states bit for bit). A
+        planned kind's stretch is cut at its updates, each made by its planner from the state
+        there."""
+        if self.planner is None:
+            return self._integrate(n)
+        while n > 0 and self._diverged < 0:
+            if self._k >= self._next_plan:
+                self._plan_at(self._k)
+            m = min(n, self._next_plan - self._k)
+            self._integrate(m)
+            n -= m
+        if n > 0:
+            self._integrate(n)
+        return self.state
+
+    def _plan_at(self, k: int) -> None:
+        """The planner's update at global sub-step k; the next one an update period on (the
+        kernel's own schedule, ``NEXT_K``, is moved past it: the kernel only holds)."""
+        self.planner.update(k * self._h, self._state, self._cstate)
+        self._next_plan = k + int(self._control[L.UPDATE_STEPS])
+        self._cstate[L.NEXT_K] = self._next_plan
+
+    def _integrate(self, n: int) -> EgoState:
         if self._diverged >= 0:
             self._k += n  # the run ended at the divergence: the vehicle stays where it was
             return self.state
@@ -191,13 +235,17 @@ class Takeover:
         """Everything ``advance`` changes, for ``restore``: a contact search goes back to the
         start of a stretch it has integrated (DESIGN §3.9)."""
         return (self._state.copy(), self._cstate.copy(), self._k, self._rows,
-                self._first_kinematic, self._diverged, self._last_kick, self.message)
+                self._first_kinematic, self._diverged, self._last_kick, self.message,
+                None if self.planner is None else (self.planner.save(), self._next_plan))
 
     def restore(self, saved: tuple) -> None:
         state, cstate, self._k, self._rows, self._first_kinematic, self._diverged, \
-            self._last_kick, self.message = saved
+            self._last_kick, self.message, planned = saved
         self._state[:] = state
         self._cstate[:] = cstate
+        if self.planner is not None:
+            self.planner.restore(planned[0])
+            self._next_plan = planned[1]
 
     def kick(self, vx: float, vy: float, wz: float) -> None:
         """An impulse: the body velocities and the yaw rate jump to these (body frame); the
@@ -277,6 +325,8 @@ class Takeover:
         record["status"] = self.status
         record["kinematic_from_s"] = self.kinematic_from_s
         record["lateral_slide_bound_m"] = slide_bound(self.start.vy, self.vehicle)
+        if self.planner is not None:
+            record.update(self.planner.metrics())
         if self.diverged:
             record["recovered"], record["time_to_recovery_s"] = False, None
             record["recovered_reason"] = "diverged"

@@ -21,6 +21,7 @@ import numpy as np
 
 from postcrash import costs, integrate
 from postcrash.control import N_CONTROL, N_CSTATE, pack
+from postcrash.control.layout import PLANNED_KINDS
 from postcrash.errors import InputError
 from postcrash.metrics import Thresholds, recovery_metrics, verdict
 from postcrash.models import model_id
@@ -118,6 +119,14 @@ def run_model_chunk(items: list[Item], source: str, base: str,
     return finish_chunk(integrate_chunk(prepare_chunk(items, source, base), threads))
 
 
+def planned(item: Item) -> bool:
+    """Whether a run's controller is planned outside the kernels (``control.layout.
+    PLANNED_KINDS``, the MPC): it runs alone, as a single run does, not in the batch
+    kernel."""
+    control = item[2].get("control")
+    return isinstance(control, dict) and control.get("kind") in PLANNED_KINDS
+
+
 @dataclass
 class Group:
     """Runs that share their time grid and thresholds: one kernel call, vectorized metrics."""
@@ -135,7 +144,7 @@ class Group:
 @dataclass
 class Chunk:
     groups: list[Group]
-    errors: list[dict]
+    errors: list[dict]  # the rows made before the kernel: bad runs, and planned kinds' runs
     size: int
     start: float
     kernel_s: float = 0.0  # the kernel's calls, all the chunk's runs
@@ -148,6 +157,9 @@ def prepare_chunk(items: list[Item], source: str, base: str) -> Chunk:
     by_key: dict[tuple, list[tuple[Item, Scenario]]] = {}
     for item in items:
         index, run_id, data, _ = item
+        if planned(item):  # as a single run: its row is made here
+            errors.append(run_host_item(item, source, base, None))
+            continue
         try:
             scenario = _scenario(data, f"{source} run {run_id}", base)
             if scenario.backend != "model":
@@ -277,6 +289,6 @@ def finish_chunk(chunk: Chunk) -> list[dict]:
     kernel = chunk.kernel_s / max(chunk.size, 1)  # a run's share of the chunk's calls
     for row in rows:
         row["wall_s"] = row.get("wall_s") or wall
-        if row["status"] != STATUS_ERROR:
+        if row["status"] != STATUS_ERROR and row.get("kernel_s") is None:
             row["kernel_s"] = kernel
     return rows

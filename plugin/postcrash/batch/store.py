@@ -59,6 +59,14 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "max_penetration_m": pa.float64(),
     "outcome": pa.string(),
     "collisions_json": pa.string(),  # the run's collisions.parquet rows, as a JSON list
+    # A model-predictive controller's updates (DESIGN §3.12): the planning's and a QP's wall
+    # time (ms), the updates, and those that kept the last plan's input.
+    "mpc_solve_ms_p50": pa.float64(),
+    "mpc_solve_ms_p99": pa.float64(),
+    "mpc_qp_ms_p50": pa.float64(),
+    "mpc_qp_ms_p99": pa.float64(),
+    "mpc_updates": pa.int64(),
+    "mpc_fallbacks": pa.int64(),
     "status": pa.string(),
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),
@@ -71,7 +79,8 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "adapter_s": pa.float64(),
 }
 # The columns that differ from one execution of the same runs to another.
-TIMING_COLUMNS = ("wall_s", "sumo_s", "kernel_s", "contacts_s", "adapter_s")
+TIMING_COLUMNS = ("wall_s", "sumo_s", "kernel_s", "contacts_s", "adapter_s", "mpc_solve_ms_p50",
+                  "mpc_solve_ms_p99", "mpc_qp_ms_p50", "mpc_qp_ms_p99")
 _ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string(), bool: pa.bool_()}
 
 

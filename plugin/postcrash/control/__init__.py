@@ -43,7 +43,7 @@ PREVIEW_S = 0.2  # curvature is read this far ahead of the car: the steering's l
 # (vy0 1.5 m/s at 2 s, Fiala, seeds 1-3, 20 s): racetrack-v0 recovered 1/3 at 0.2 s, 3/3 at
 # 0.1 s and at 0.0 s; u-turn-v0's peak deviation 0.27 m at 0.2, 0.21 m at 0.1, 0.46 m at 0.0.
 FEEDBACK_PREVIEW_S = 0.1
-WHEEL_BRAKING_KINDS = ("feedback", "brake")  # the kinds that may brake single wheels
+WHEEL_BRAKING_KINDS = ("feedback", "brake", "mpc")  # the kinds that may brake single wheels
 # The limits are applied a hair inside their values, so that a ramp at the limit, measured as
 # the finite difference of two logged floats, never reads above it by a rounding.
 _INSIDE = 1.0 - 1e-12
@@ -68,6 +68,7 @@ class ControlSpec:
     # Each wheel braked on its own, ESC (DESIGN §3.10): None is on for the kinds that brake
     # the wheels (feedback, brake), off for the others.
     wheel_brakes: bool | None = None
+    mpc: object | None = None  # "mpc": its ``control.mpc.MpcSpec``
 
     def brakes_wheels(self) -> bool:
         """Whether this controller brakes single wheels."""
@@ -76,7 +77,10 @@ class ControlSpec:
         return self.wheel_brakes
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        record = asdict(self)
+        if self.mpc is None:
+            del record["mpc"]
+        return record
 
 
 def rolling_force(p: tuple, vx: float) -> float:
@@ -104,7 +108,8 @@ def pack(spec: ControlSpec, *, vehicle: VehicleParams, model: str, vx0: float,
                               vehicle.max_steer_rate_rad_s or math.inf) * _INSIDE
     c[L.PREVIEW_S] = FEEDBACK_PREVIEW_S if kind == "feedback" else PREVIEW_S
     curved = bool(np.any(path.curvature != 0.0))
-    if kind in ("feedback", "brake") or (kind == "heuristic" and spec.feedforward and curved):
+    if kind in ("feedback", "brake", "mpc") or (kind == "heuristic" and spec.feedforward
+                                                 and curved):
         c[L.UPDATE_STEPS] = update_steps(spec.rate_hz, substep)
     if kind == "heuristic":
         # On a straight path the feedforward is zero: the paper's law, bit for bit.

@@ -89,8 +89,9 @@ def uses_feedforward(c) -> bool:
     return int(c[L.KIND]) == L.HEURISTIC and c[L.FEEDFORWARD] != 0.0
 
 
+# A planned kind's updates are its planner's (outside): the kernel only holds its inputs.
 _UPDATES = {L.NONE: _law_update, L.HEURISTIC: _law_update, L.EXTERNAL: _law_update,
-            L.FEEDBACK: _feedback_update, L.BRAKE: _brake_update}
+            L.FEEDBACK: _feedback_update, L.BRAKE: _brake_update, L.PLANNED: _law_update}
 
 
 def _update_for(kind, feedforward, k, h, c, cs, vx, vy, wz, x, y, psi, p, path):

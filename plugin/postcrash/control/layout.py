@@ -6,9 +6,14 @@ running state is a float64 array ``cs`` that the kernel updates and the owner of
 Takeover, a batch row) keeps between host steps, so a run cut into host steps is the same run.
 """
 
-NONE, HEURISTIC, EXTERNAL, FEEDBACK, BRAKE = range(5)
+NONE, HEURISTIC, EXTERNAL, FEEDBACK, BRAKE, PLANNED = range(6)
 KIND_IDS = {"none": NONE, "heuristic": HEURISTIC, "external": EXTERNAL, "feedback": FEEDBACK,
-            "brake": BRAKE}
+            "brake": BRAKE, "mpc": PLANNED}
+# The kinds whose updates are made outside the kernels, by a planner in Python (a QP solver
+# cannot be called from compiled code): the kernel holds what the planner last set in the
+# running state (steering and its rate, force, wheel brakes) and stops at each update
+# (``takeover.Takeover``). For the kernel every such kind is one: PLANNED.
+PLANNED_KINDS = ("mpc",)
 
 # Header of the record.
 KIND = 0

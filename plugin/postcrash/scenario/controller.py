@@ -15,14 +15,55 @@ TUNE_START = "paper-case2-generalized"  # tuned's starting point without a prese
 _LAW_FIELDS = ("k_dir", "a1_deg", "k1", "tau0", "tau1", "tau2", "tau3", "a_c", "tau_c1", "tau_c2")
 
 
+class MpcSection(Section):
+    """`[control.mpc]`: the model-predictive controller's horizon, weights and budget (DESIGN
+    §3.12)."""
+
+    horizon_s: Positive = Field(2.5, description="[s] The plan's horizon.")
+    dt_s: Positive | None = Field(
+        0.1, description=(
+            "[s] An interval of the plan (a whole number of update periods); none: the update "
+            "period, 1 / `rate_hz`."))
+    peak_weight: NonNegative = Field(
+        200.0, description="[1/m] The cost of the peak |e_y| over the past and the horizon.")
+    lateral_weight: NonNegative = Field(
+        4.0, description="[1/(m²·s)] The cost of e_y², per second of the horizon.")
+    heading_weight: NonNegative = Field(
+        40.0, description="[1/(rad²·s)] The cost of e_ψ², per second.")
+    yaw_rate_weight: NonNegative = Field(
+        4.0, description="[s/rad²] The cost of wz², per second.")
+    speed_weight: NonNegative = Field(
+        0.0, description="[s/m²] The cost of the speed off the impact's, squared, per second.")
+    input_weight: NonNegative = Field(
+        1.0, description="[1/s] The cost of each input's square over its limit's, per second.")
+    terminal_factor: NonNegative = Field(
+        10.0, description="[s] The horizon's last state weighs this many seconds more.")
+    iterations: Annotated[int, Field(ge=1)] = Field(
+        5, description="[-] QPs an update at most, each linearised about the last one's plan.")
+    tolerance: NonNegative = Field(
+        0.01, description=(
+            "[-] An update's QPs end where one moves no input by this share of its limit."))
+    first_iterations: Annotated[int, Field(ge=1)] = Field(
+        10, description="[-] QPs of the first update (it has no plan to start from).")
+    max_iterations: Annotated[int, Field(ge=1)] = Field(
+        4000, description=(
+            "[-] The QP solver's iterations a solve may take; one that needs more keeps the "
+            "last plan's input (counted in `mpc_fallbacks`)."))
+
+    def spec(self):
+        from postcrash.control.mpc import MpcSpec
+
+        return MpcSpec(**self.model_dump())
+
+
 class ControlSection(Section):
     """The recovery controller (DESIGN §3.8); the law's fields are the paper's (heuristic, and
     tuned's starting point)."""
 
-    kind: Literal["heuristic", "none", "brake", "feedback", "tuned"] = Field(
+    kind: Literal["heuristic", "none", "brake", "feedback", "tuned", "mpc"] = Field(
         "heuristic", description=(
-            "The controller: `heuristic` (the paper's law), `none`, `brake`, `feedback` (LQR)"
-            " or `tuned` (the paper's law tuned at the impact)."))
+            "The controller: `heuristic` (the paper's law), `none`, `brake`, `feedback` (LQR),"
+            " `tuned` (the paper's law tuned at the impact) or `mpc` (model-predictive)."))
     preset: str | None = Field(
         None, description=(
             "A Table 2 preset of the paper's law (`paper-case1-generalized`, `paper-"
@@ -53,7 +94,8 @@ class ControlSection(Section):
             "Heuristic: add the steady-state steering δ = κ·(L + K_us·vx²) for the path's "
             'curvature (zero on a straight path).'))
     rate_hz: Positive = Field(
-        100.0, description='[Hz] Closed-loop update rate (a whole number of sub-steps).')
+        100.0, description=(
+            '[Hz] Closed-loop update rate (a whole number of sub-steps); `mpc`: default 20.'))
     max_steer_rad: Positive = Field(
         0.5, description='[rad] Feedback: the steering angle it commands at most.')
     max_steer_rate_rad_s: Positive = Field(
@@ -75,12 +117,23 @@ class ControlSection(Section):
     tune_substep: Positive = Field(
         0.01, description="[s] Tuned: the search's RK4 step (must divide `duration`).")
 
+    mpc: MpcSection = Field(
+        default_factory=MpcSection, description="`mpc`: its horizon, weights and budget.")
+
     wheel_brakes: bool | None = Field(
         None, description=(
             "Each wheel braked on its own, as ESC does (DESIGN §3.10): the yaw rate and the "
             "sideslip stabilised by braking one side harder. Default: on for `feedback` and "
             "`brake`, off for the others (which cannot take it); `false` gives the runs "
             "without it, bit for bit."))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mpc_rate(cls, data):
+        """The MPC's update rate: 20 Hz unless given."""
+        if isinstance(data, dict) and data.get("kind") == "mpc" and "rate_hz" not in data:
+            return {**data, "rate_hz": 20.0}
+        return data
 
     @model_validator(mode="after")
     def _complete_and_ordered(self) -> ControlSection:
@@ -89,7 +142,12 @@ class ControlSection(Section):
         if self.wheel_brakes and self.kind not in control.WHEEL_BRAKING_KINDS:
             raise ValueError(f"wheel_brakes|true|false for kind {self.kind!r} (the kinds that "
                              f"brake single wheels: {', '.join(control.WHEEL_BRAKING_KINDS)})")
-        if self.kind in ("none", "brake", "feedback"):
+        if self.kind == "mpc" and self.mpc.dt_s is not None:
+            periods = self.mpc.dt_s * self.rate_hz
+            if abs(periods - round(periods)) > 1e-9 or round(periods) < 1:
+                raise ValueError(f"mpc.dt_s|{self.mpc.dt_s}|a whole number of update periods "
+                                 f"(1 / rate_hz = {1.0 / self.rate_hz:g} s)")
+        if self.kind in ("none", "brake", "feedback", "mpc"):
             return self
         if self.kind == "tuned" and self.preset is None:
             return self  # the search starts from TUNE_START
@@ -125,4 +183,5 @@ class ControlSection(Section):
             brake_decel_mps2=self.brake_decel_mps2, brake_until_mps=self.brake_until_mps,
             design_model=self.design_model, tune_budget=self.tune_budget,
             tune_seed=self.tune_seed, tune_substep=self.tune_substep,
-            wheel_brakes=self.wheel_brakes)
+            wheel_brakes=self.wheel_brakes,
+            mpc=self.mpc.spec() if self.kind == "mpc" else None)

@@ -1,0 +1,99 @@
+"""The model-predictive controller (DESIGN §3.12, ``control.kind = "mpc"``): a planner
+outside the kernel, its updates cut into the run at its rate; the same run twice bit for bit;
+its inputs within the actuators' limits; the same in a batch as alone."""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from postcrash.batch import run_batch
+from postcrash.batch.store import TIMING_COLUMNS
+from postcrash.runner import run_scenario
+from postcrash.scenario import validate
+
+from .conftest import run_cli
+
+REPO = Path(__file__).resolve().parents[1]
+SIDE = REPO / "scenarios" / "side_impact.toml"
+
+
+def _side(duration: float = 3.0, **control) -> dict:
+    data = tomllib.loads(SIDE.read_text())
+    data["duration"] = duration
+    data["control"] = {"kind": "mpc", **control}
+    return data
+
+
+def _run(data: dict, tmp_path: Path):
+    return run_scenario(validate(data, "test", base=REPO / "scenarios"), tmp_path, "test",
+                        plot=False)
+
+
+def test_an_mpc_run_is_the_same_twice_and_within_its_limits(tmp_path):
+    first, second = _run(_side(), tmp_path / "a"), _run(_side(), tmp_path / "b")
+    for name, column in first.trajectory.items():
+        assert np.array_equal(column, second.trajectory[name]), name
+    timing = {k for k in first.metrics if k.startswith("mpc_") and k.endswith(("p50", "p99"))}
+    assert {k: v for k, v in first.metrics.items() if k not in timing} == \
+        {k: v for k, v in second.metrics.items() if k not in timing}
+    m = first.metrics
+    assert m["mpc_updates"] == 60  # 3 s at 20 Hz
+    assert m["mpc_fallbacks"] == 0
+    assert m["mpc_qp_ms_p50"] > 0.0
+    tr = first.trajectory
+    assert np.abs(tr["steer"]).max() <= 0.5 + 1e-9
+    rate = np.abs(np.diff(tr["steer"]) / np.diff(tr["t"]))
+    assert rate.max() <= 0.6 + 1e-6
+    assert np.abs(tr["steer"]).max() > 0.05  # it steers
+
+
+def test_mpc_brakes_single_wheels_only_with_wheel_brakes(tmp_path):
+    off = _run(_side(wheel_brakes=False), tmp_path / "off")
+    on = _run(_side(), tmp_path / "on")
+    assert not np.array_equal(off.trajectory["wz"], on.trajectory["wz"])
+    assert off.metrics["mpc_fallbacks"] == 0
+
+
+def test_a_batch_runs_mpc_alone_as_a_single_run(tmp_path):
+    """In a model-backend batch the mpc runs are single runs (the kernel cannot call the QP
+    solver): their rows hold the single run's metrics; the feedback's go through the
+    kernel as before."""
+    experiment = tmp_path / "experiment.toml"
+    experiment.write_text(f'''base = "{SIDE}"
+runs = 2
+seed = 3
+
+[vary]
+"collision.striker.speed" = {{uniform = [8.0, 14.0]}}
+"control.kind" = {{grid = ["feedback", "mpc"]}}
+''')
+    short = tmp_path / "side.toml"
+    short.write_text(SIDE.read_text().replace("duration = 20.0", "duration = 3.0"))
+    experiment.write_text(experiment.read_text().replace(str(SIDE), str(short)))
+    run_batch(experiment, tmp_path / "out", workers=1)
+    table = pq.read_table(tmp_path / "out" / "results.parquet")
+    rows = table.drop(list(TIMING_COLUMNS)).to_pylist()
+    mpc = [r for r in rows if r["control.kind"] == "mpc"]
+    assert len(mpc) == 2 and all(r["error"] is None for r in rows)
+    for row in mpc:
+        data = tomllib.loads(short.read_text())
+        data["collision"]["striker"]["speed"] = row["collision.striker.speed"]
+        data["control"] = {**data["control"], "kind": "mpc"}
+        single = _run(data, tmp_path / row["run_id"]).metrics
+        assert row["peak_lateral_deviation_m"] == single["peak_lateral_deviation_m"]
+        assert row["mpc_updates"] == single["mpc_updates"] == 60
+        assert row["mpc_fallbacks"] == single["mpc_fallbacks"]
+    assert all(r["mpc_updates"] is None for r in rows if r["control.kind"] == "feedback")
+
+
+def test_an_mpc_interval_not_a_whole_number_of_updates_is_refused(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(SIDE.read_text().replace('kind = "feedback"', 'kind = "mpc"')
+                        + "\n[control.mpc]\ndt_s = 0.07\n")
+    result = run_cli("run", scenario, "-o", tmp_path / "out")
+    assert result.returncode == 2
+    assert "mpc.dt_s" in result.stderr and "0.07" in result.stderr
+    assert "whole number of update periods" in result.stderr
+    assert not (tmp_path / "out").exists()
