@@ -97,3 +97,26 @@ def test_an_mpc_interval_not_a_whole_number_of_updates_is_refused(tmp_path):
     assert "mpc.dt_s" in result.stderr and "0.07" in result.stderr
     assert "whole number of update periods" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_qp_bounds_the_peak_on_both_sides_of_the_path():
+    """The epigraph P of a QP is at least |ē_y + δe_y| at every interval, a slide to the
+    right (e_y < 0, the striker from the left) included."""
+    from postcrash.runner import model_takeover
+
+    takeover = model_takeover(validate(_side(), "test", base=REPO / "scenarios"))
+    takeover.advance_steps(400)
+    planner = takeover.planner
+    state = takeover.state
+    e_y, e_psi, _ = planner.reference.along(np.array([state.x]), np.array([state.y]),
+                                            np.array([state.psi]))
+    assert e_y[0] < -0.5
+    x0 = np.array([e_y[0], e_psi[0], state.vx, state.vy, state.wz, 0.0])
+    u = planner._shifted(takeover.t)
+    xs, a, b, _ = planner._linearised(x0, u, np.zeros(planner.n))
+    assert planner._solve(xs, u, a, b) is not None
+    z = np.array(planner.solver.result.x)
+    lay = planner.layout
+    e_y_plan = xs[1:, 0] + z[lay.x0:lay.u0].reshape(planner.n, 6)[:, 0]
+    assert z[lay.p] >= np.abs(e_y_plan).max() - 1e-6
+    assert z[lay.p] <= np.abs(e_y_plan).max() + 1e-3 or z[lay.p] <= planner.peak + 1e-3

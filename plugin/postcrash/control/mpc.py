@@ -165,7 +165,7 @@ class Layout:
             g_rows.append(row), g_cols.append(col), g_vals.append(val)
 
         r = 0
-        for k in range(1, n + 1):  # e_y − P ≤ −ē_y, then e_y + P ≥ ē_y
+        for k in range(1, n + 1):  # δe_y − P ≤ −ē_y, then δe_y + P ≥ −ē_y: |ē_y + δe_y| ≤ P
             g(r, self._x(k, EY), 1.0), g(r, self.p, -1.0)
             g(r + 1, self._x(k, EY), 1.0), g(r + 1, self.p, 1.0)
             r += 2
@@ -283,26 +283,52 @@ class Planner:
         u = self._shifted(t)
         kappa = self._curvature(float(station[0]), None)
         solved = False
+        xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
+        cost = self._cost(xs, u)
         for _ in range(self.spec.first_iterations if self.plan is None else
                        self.spec.iterations):
-            xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
             du = self._solve(xs, u, a_blocks, b_blocks)
             if du is None:
                 break
-            u = np.clip(u + du, self.u_lo, self.u_hi)
-            kappa = self._curvature(float(station[0]), ds)
             solved = True
-            if np.max(np.abs(du) / self.u_scale) < self.spec.tolerance:
+            # A step the nonlinear rollout does not find better is halved (twice at most):
+            # the QP's model holds near its plan only.
+            for step in (1.0, 0.5, 0.25):
+                trial = np.clip(u + step * du, self.u_lo, self.u_hi)
+                kappa = self._curvature(float(station[0]), ds)
+                lin = self._linearised(x0, trial, kappa)
+                trial_cost = self._cost(lin[0], trial)
+                if trial_cost < cost:
+                    break
+            else:
+                break  # no step improves the plan: it stands
+            u, cost = trial, trial_cost
+            xs, a_blocks, b_blocks, ds = lin
+            if np.max(np.abs(step * du) / self.u_scale) < self.spec.tolerance:
                 break  # the plan moved by less than the tolerance: converged
         if not solved:
             self.fallbacks += 1
         self.solve_s.append(time.perf_counter() - start)
         self.plan = Plan(t, u)
         first = u[0]
-        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, t, float(first[0])
+        # The steering ramps for an update period: within its limit at the period's end too
+        # (a step the line search shortened, or a fallback, may not be).
+        reach = self.limits.max_steer_rad / self.period
+        rate = min(max(float(first[0]), -reach - steer / self.period), reach - steer / self.period)
+        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, t, rate
         cs[L.F_U] = KN * float(first[-1])
         if self.brakes:
             cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (KN * float(b) for b in first[1:5])
+
+    def _cost(self, xs: np.ndarray, u: np.ndarray) -> float:
+        """The QP's cost of a plan on the nonlinear rollout xs: the peak |e_y| (the past's
+        too), the states' and inputs' weighted squares."""
+        dev = xs[1:].copy()
+        dev[:, VX] -= self.vx_ref
+        dev[:, EPSI] -= 2.0 * math.pi * np.round(xs[1:, EPSI] / (2.0 * math.pi))
+        peak = max(self.peak, float(np.max(np.abs(xs[1:, EY]))))
+        return (self.spec.peak_weight * peak + float(np.sum(self.w_x * dev * dev))
+                + float(np.sum(self.w_u * u * u)))
 
     def _shifted(self, t: float) -> np.ndarray:
         """The last plan's inputs from t on, on the new grid (its last held beyond its end);
@@ -349,8 +375,8 @@ class Planner:
         g_lo = np.full(lay.m, -inf)
         g_hi = np.full(lay.m, inf)
         ey = xs[1:, EY]
-        g_hi[0:2 * n:2] = -ey
-        g_lo[1:2 * n:2] = ey
+        g_hi[0:2 * n:2] = -ey  # ē_y + δe_y ≤ P
+        g_lo[1:2 * n:2] = -ey  # −(ē_y + δe_y) ≤ P
         if self.brakes:
             front, rear = (w / KN for w in lim.wheel_brake_n)
             wheel = np.tile([front, front, rear, rear], n)
