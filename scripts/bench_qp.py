@@ -60,6 +60,7 @@ def piqp_solve(planner, qps):
         if solver is None:
             solver = piqp.SparseSolver()
             solver.settings.verbose = False
+            solver.settings.num_threads = 1  # as the planner has it
             solver.setup(planner.p_matrix, c, _eq(planner, a), zeros, lay.g, hl, hu, xl, xu)
         else:
             solver.update(c=c, A=_eq(planner, a), h_l=hl, h_u=hu, x_l=xl, x_u=xu)

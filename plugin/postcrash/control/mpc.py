@@ -403,6 +403,9 @@ class Planner:
         if self.solver is None:
             self.solver = piqp.SparseSolver()
             self.solver.settings.verbose = False
+            # One thread: the same sums in the same order every run, and a process that may
+            # fork (a SUMO batch's warm process) keeps to one.
+            self.solver.settings.num_threads = 1
             self.solver.settings.max_iter = self.spec.max_iterations
             self.solver.setup(self.p_matrix, c, eq, zeros, lay.g, g_lo, g_hi, x_lo, x_hi)
         else:
