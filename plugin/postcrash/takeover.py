@@ -94,10 +94,11 @@ def planner_for(control: ControlSpec, c: np.ndarray, *, vehicle: VehicleParams, 
     if control.kind not in L.PLANNED_KINDS:
         return None
     from postcrash.control import mpc
+    from postcrash.optimal_model import actuator_limits
 
     spec = control.mpc if control.mpc is not None else mpc.MpcSpec()
-    limits = mpc.limits_of(vehicle, tyres, control.max_steer_rad, control.max_steer_rate_rad_s,
-                           control.brakes_wheels(), min_speed)
+    limits = actuator_limits(vehicle, tyres, control.max_steer_rad,
+                             control.max_steer_rate_rad_s, control.brakes_wheels(), min_speed)
     return mpc.Planner(spec, vehicle=vehicle, model=model, tyres=tyres, limits=limits,
                        reference=reference, period_s=c[L.UPDATE_STEPS] * substep,
                        vx_ref=float(c[L.VX_REF]), hold_force_n=float(c[L.F_I]))

@@ -14,18 +14,20 @@ At each update, from the measured state and the steering the actuator holds:
    the peak |e_y| over the horizon and the past as an epigraph variable P; cost
    ``peak_weight``·P plus the return to the path (e_y, e_ψ, wz to zero, the speed to the
    impact's) and the inputs' squares;
-4. ``iterations`` such QPs about each new plan (sequential QP), the first update more.
+4. up to ``iterations`` such QPs about each new plan (sequential QP; ``first_iterations`` at
+   the first update), each step tried on the nonlinear rollout and halved, twice at most,
+   where that does not find it cheaper.
 
 States x = (e_y, e_ψ, vx, vy, wz, δ) on the path's frame, inputs u = (δ', B_fl, B_fr, B_rl,
 B_rr, F) (the brakes and F in kN in the QP; without wheel brakes u = (δ', F)). The first
 input of the plan is held until the next update, as the kernel holds a closed-loop kind's
 inputs (``control.kernel.inputs``): the steering ramps at δ', F and the brakes held.
 
-The QP is solved by OSQP (``scripts/bench_qp.py`` measured it against Clarabel, PIQP and
-DAQP on this problem), warm-started from the last solution. A solve that fails or reaches
-``max_iterations`` keeps the last plan's next input (counted: ``mpc_fallbacks``). Its
-iteration count, not a clock, bounds a solve, so the run is the same on any machine, bit for
-bit; the solve times are reported, not used.
+The QP is solved by PIQP (``scripts/bench_qp.py`` measured it against Clarabel, OSQP and
+DAQP on these QPs), on one thread, its data updated in place; the plan it starts from is the
+last one, shifted. A solve that fails or reaches ``max_iterations`` keeps the last plan's
+next input (counted: ``mpc_fallbacks``). Its iteration count, not a clock, bounds a solve, so
+the run is the same on every attempt, bit for bit; the solve times are reported, not used.
 """
 
 from __future__ import annotations
@@ -44,7 +46,6 @@ from postcrash.control import layout as L
 from postcrash.optimal_model import (
     SMOOTH_MPS,
     Limits,
-    actuator_limits,
     body_rates,
     frenet_rates,
 )
@@ -73,16 +74,10 @@ class MpcSpec:
     iterations: int = 5  # QPs an update at most, each about the last one's plan
     tolerance: float = 0.01  # fewer where a QP moves no input by this share of its limit
     first_iterations: int = 10  # at the first update (no plan to start from)
-    max_iterations: int = 4000  # OSQP's, a solve's budget
+    max_iterations: int = 4000  # PIQP's, a solve's budget
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def limits_of(vehicle: VehicleParams, tyres: str, max_steer_rad: float,
-              max_steer_rate_rad_s: float, wheel_brakes: bool, min_speed: float) -> Limits:
-    return actuator_limits(vehicle, tyres, max_steer_rad, max_steer_rate_rad_s, wheel_brakes,
-                           min_speed)
 
 
 @lru_cache(maxsize=16)
