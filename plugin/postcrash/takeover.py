@@ -95,8 +95,9 @@ def planner_for(control: ControlSpec, c: np.ndarray, *, vehicle: VehicleParams, 
         return None
     from postcrash.control import mpc
     from postcrash.optimal_model import actuator_limits
+    from postcrash.scenario.controller import MpcSection
 
-    spec = control.mpc if control.mpc is not None else mpc.MpcSpec()
+    spec = control.mpc if control.mpc is not None else MpcSection().spec()
     limits = actuator_limits(vehicle, tyres, control.max_steer_rad,
                              control.max_steer_rate_rad_s, control.brakes_wheels(), min_speed)
     return mpc.Planner(spec, vehicle=vehicle, model=model, tyres=tyres, limits=limits,

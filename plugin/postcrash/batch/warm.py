@@ -289,9 +289,15 @@ def zygote(folder: str) -> None:
     """The machine's zygote: it forks a warm process for every key a worker names, on
     ``folder``'s ``zygote.sock``, and ends when it has had no warm process for ``IDLE_S``,
     the folder with it (a batch killed before its end leaves nothing). It never returns."""
+    _exit_after(lambda: _zygote_loop(Path(folder)))
+
+
+def _exit_after(work) -> None:
+    """Run ``work`` and end this process (a zygote, a warm process, a forked run) with no
+    interpreter shutdown: status 0, or 1 after its traceback."""
     code = 0
     try:
-        _zygote_loop(Path(folder))
+        work()
     except BaseException:
         traceback.print_exc()
         code = 1
@@ -382,20 +388,11 @@ def _reap(folder: Path, children: dict[int, str]) -> None:
 
 # The warm process ---------------------------------------------------------------------------
 
-def serve(folder: str, key: str, loaded: set[str] | None = None) -> None:
+def serve(folder: str, key: str, loaded: set[str]) -> None:
     """The warm process of ``key`` (forked from the zygote, which loaded the kernels named in
-    ``loaded``): its socket, pid and the first run in ``folder``. It never returns."""
-    code = 0
-    try:
-        _serve(Path(folder), key, set() if loaded is None else loaded)
-    except BaseException:
-        traceback.print_exc()
-        code = 1
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        # SUMO is never closed here: its outputs are the runs', each closed by its child.
-        os._exit(code)
+    ``loaded``): its socket, pid and the first run in ``folder``. It never returns; SUMO is
+    never closed here: its outputs are the runs', each closed by its child."""
+    _exit_after(lambda: _serve(Path(folder), key, loaded))
 
 
 def _serve(folder: Path, key: str, loaded: set[str]) -> None:
@@ -489,21 +486,16 @@ def _preload(data: dict, base: str, loaded: set[str]) -> None:
 def _child(warm: forked.Warm, item: Item, source: str, base: str, keep: str | None,
            path: str) -> None:
     """A forked child: the run from the warm process's SUMO, its row into ``path``."""
-    code = 1
-    try:
+
+    def run() -> None:
         forked.inherit(warm)
         row = run_host_item(item, source, base, keep)
         part = f"{path}.part"
         with open(part, "wb") as f:
             pickle.dump(row, f)
         os.replace(part, path)
-        code = 0
-    except BaseException:
-        traceback.print_exc()
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
+
+    _exit_after(run)
 
 
 def _status(status: int) -> str:

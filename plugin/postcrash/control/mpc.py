@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
@@ -60,24 +60,22 @@ RK4_STEPS = 2  # RK4 steps an interval of the plan, in the rollout and its linea
 
 @dataclass(frozen=True)
 class MpcSpec:
-    """The planner's horizon, weights and solver budget (``[control.mpc]``)."""
+    """The planner's horizon, weights and solver budget: ``[control.mpc]``, whose section
+    (``scenario.controller.MpcSection``) gives the defaults."""
 
-    horizon_s: float = 2.5  # s
-    dt_s: float | None = 0.1  # s, an interval of the plan; None: the update period
-    peak_weight: float = 200.0  # per m of the peak |e_y| (the epigraph P)
-    lateral_weight: float = 4.0  # per m² of e_y, per s
-    heading_weight: float = 40.0  # per rad² of e_ψ, per s
-    yaw_rate_weight: float = 4.0  # per (rad/s)² of wz, per s
-    speed_weight: float = 0.0  # per (m/s)² of vx off the impact's speed, per s
-    input_weight: float = 1.0  # per s, on each input's square over its limit's
-    terminal_factor: float = 10.0  # the last state's weights, times this (as many seconds)
-    iterations: int = 5  # QPs an update at most, each about the last one's plan
-    tolerance: float = 0.01  # fewer where a QP moves no input by this share of its limit
-    first_iterations: int = 10  # at the first update (no plan to start from)
-    max_iterations: int = 4000  # PIQP's, a solve's budget
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+    horizon_s: float  # s
+    dt_s: float | None  # s, an interval of the plan; None: the update period
+    peak_weight: float  # per m of the peak |e_y| (the epigraph P)
+    lateral_weight: float  # per m² of e_y, per s
+    heading_weight: float  # per rad² of e_ψ, per s
+    yaw_rate_weight: float  # per (rad/s)² of wz, per s
+    speed_weight: float  # per (m/s)² of vx off the impact's speed, per s
+    input_weight: float  # per s, on each input's square over its limit's
+    terminal_factor: float  # the last state's weights, times this (as many seconds)
+    iterations: int  # QPs an update at most, each about the last one's plan
+    tolerance: float  # fewer where a QP moves no input by this share of its limit
+    first_iterations: int  # at the first update (no plan to start from)
+    max_iterations: int  # PIQP's, a solve's budget
 
 
 @lru_cache(maxsize=16)
@@ -288,9 +286,9 @@ class Planner:
             solved = True
             # A step the nonlinear rollout does not find better is halved (twice at most):
             # the QP's model holds near its plan only.
+            kappa = self._curvature(float(station[0]), ds)
             for step in (1.0, 0.5, 0.25):
                 trial = np.clip(u + step * du, self.u_lo, self.u_hi)
-                kappa = self._curvature(float(station[0]), ds)
                 lin = self._linearised(x0, trial, kappa)
                 trial_cost = self._cost(lin[0], trial)
                 if trial_cost < cost:
