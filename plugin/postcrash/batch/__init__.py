@@ -5,16 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from postcrash.batch import execute, warm
-from postcrash.batch.experiment import load_experiment
-from postcrash.batch.figures import figures
-from postcrash.batch.oracle import add_oracle
-from postcrash.batch.progress import Progress
-from postcrash.batch.report import summary
-from postcrash.batch.store import ResultStore
-from postcrash.batch.tables import report_markdown
 from postcrash.errors import InputError
-from postcrash.outputs import write_json
 
 
 def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = None,
@@ -44,6 +35,18 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
         postcrash.errors.InputError: A bad experiment (naming the file and the key), or
             ``workers`` below 1.
     """
+    # Imported here, not with the package: a worker process imports the package for its
+    # tasks (batch.execute), and needs none of the figures, the summary or the store.
+    from postcrash.batch import execute, warm
+    from postcrash.batch.experiment import load_experiment
+    from postcrash.batch.figures import figures
+    from postcrash.batch.oracle import add_oracle
+    from postcrash.batch.progress import Progress
+    from postcrash.batch.report import summary
+    from postcrash.batch.store import ResultStore
+    from postcrash.batch.tables import report_markdown
+    from postcrash.outputs import write_json
+
     experiment = load_experiment(path)
     if "backend" in experiment.keys:
         raise InputError(f"{path}: vary.backend: expected a fixed backend (the base's)")
