@@ -120,3 +120,19 @@ def test_the_qp_bounds_the_peak_on_both_sides_of_the_path():
     e_y_plan = xs[1:, 0] + z[lay.x0:lay.u0].reshape(planner.n, 6)[:, 0]
     assert z[lay.p] >= np.abs(e_y_plan).max() - 1e-6
     assert z[lay.p] <= np.abs(e_y_plan).max() + 1e-3 or z[lay.p] <= planner.peak + 1e-3
+
+
+def test_mpc_does_no_worse_than_its_base_the_feedback_law(tmp_path):
+    """Each update holds the plan only where its prediction, with the feedback law after it,
+    does better than the law from now (a rollout policy on the law): on the side impact its
+    peak is at most the feedback's, and some periods are the law's, some the plan's. Without
+    the law as its base (``guide = "none"``) none are handed over."""
+    data = _side()
+    data["control"] = {"kind": "feedback"}
+    feedback = _run(data, tmp_path / "feedback").metrics
+    mpc = _run(_side(), tmp_path / "mpc").metrics
+    assert mpc["peak_lateral_deviation_m"] <= feedback["peak_lateral_deviation_m"] + 1e-3
+    assert 0 < mpc["mpc_handed"] < mpc["mpc_updates"]
+    alone = _run(_side(mpc={"guide": "none"}), tmp_path / "alone").metrics
+    assert alone["mpc_handed"] == 0
+    assert alone["peak_lateral_deviation_m"] != mpc["peak_lateral_deviation_m"]

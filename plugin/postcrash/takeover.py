@@ -7,6 +7,7 @@ the trajectory log and the recovery metrics against the reference path.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -25,6 +26,7 @@ DEFAULT_THRESHOLDS = Thresholds()
 STATUS_OK = "ok"
 STATUS_LOW_SPEED = "low_speed"  # the kinematic model took over below min_speed (DESIGN §3.5)
 STATUS_DIVERGED = "diverged"  # RK4 blew up: the sub-step is too long for this vehicle
+ROLLOUT_STEP_S = 0.005  # s, the longest RK4 step of an MPC's rollouts of the feedback law
 _RK4_STABLE = 2.78  # RK4's stability region reaches h·|λ| = 2.785 on the negative real axis
 # The columns of a run's trajectory.parquet (DESIGN §5), of ``Takeover.columns``.
 TRAJECTORY_COLUMNS = ("t", "x", "y", "psi", "vx", "vy", "wz", "steer", "force",
@@ -100,9 +102,107 @@ def planner_for(control: ControlSpec, c: np.ndarray, *, vehicle: VehicleParams, 
     spec = control.mpc if control.mpc is not None else MpcSection().spec()
     limits = actuator_limits(vehicle, tyres, control.max_steer_rad,
                              control.max_steer_rate_rad_s, control.brakes_wheels(), min_speed)
-    return mpc.Planner(spec, vehicle=vehicle, model=model, tyres=tyres, limits=limits,
-                       reference=reference, period_s=c[L.UPDATE_STEPS] * substep,
-                       vx_ref=float(c[L.VX_REF]), hold_force_n=float(c[L.F_I]))
+    planner = mpc.Planner(spec, vehicle=vehicle, model=model, tyres=tyres, limits=limits,
+                          reference=reference, period_s=c[L.UPDATE_STEPS] * substep,
+                          vx_ref=float(c[L.VX_REF]), hold_force_n=float(c[L.F_I]))
+    if spec.guide != "none":
+        planner.guide = FeedbackGuide(control, c, vehicle=vehicle, model=model, tyres=tyres,
+                                      reference=reference, substep=substep,
+                                      min_speed=min_speed, vx0=float(c[L.VX_REF]),
+                                      interval_s=planner.dt, intervals=planner.n)
+    return planner
+
+
+class FeedbackGuide:
+    """The feedback law from a state over a plan's horizon (``mpc.guide``): the run's own
+    kernel driven by ``control.kind = "feedback"`` at its default rate, as if it took over
+    there. Its record (``control``) drives the periods where the planner hands over to it
+    (``Planner.update``); ``rollout`` predicts it, or a plan and the law after it."""
+
+    def __init__(self, control: ControlSpec, planned: np.ndarray, *, vehicle: VehicleParams,
+                 model: str, tyres: str, reference: ReferencePath, substep: float,
+                 min_speed: float, vx0: float, interval_s: float, intervals: int) -> None:
+        law = dataclasses.replace(control, kind="feedback", rate_hz=ControlSpec.rate_hz,
+                                  mpc=None)
+        self.control, _ = pack(law, vehicle=vehicle, model=model, vx0=vx0, substep=substep,
+                               path=reference, tyres=tyres)
+        # The rollouts take RK4 steps of about ROLLOUT_STEP_S, whole fractions of the law's
+        # update period and of an interval: what they predict is compared, not logged.
+        period = int(self.control[L.UPDATE_STEPS])
+        m = steps_in(interval_s, substep, "mpc.dt_s")
+        q = max(j for j in range(1, max(1, int(ROLLOUT_STEP_S / substep + 1e-9)) + 1)
+                if period % j == 0 and m % j == 0)
+        substep *= q
+        self._fast, _ = pack(law, vehicle=vehicle, model=model, vx0=vx0, substep=substep,
+                             path=reference, tyres=tyres)
+        self.planned = planned  # the planned kind's record: it holds a plan's inputs
+        self._model = models.model_id(model, tyres)
+        self._params = vehicle.as_array()
+        self._path = reference.table()
+        self._reference = reference
+        self.substep = substep
+        self._min_speed = min_speed
+        self._m = steps_in(interval_s, substep, "mpc.dt_s")
+        self._first = min(int(self._fast[L.UPDATE_STEPS]), self._m)
+        self._n = intervals
+        self._held = ([L.B_FL, L.B_FR, L.B_RL, L.B_RR, L.F_U] if control.brakes_wheels()
+                      else [L.F_U])
+        self._log = integrate.new_log(1)
+        self._max_steer = float(self.control[L.MAX_STEER])
+
+    def rollout(self, k: int, state: np.ndarray, cs: np.ndarray, steer: float,
+                plan: np.ndarray | None, rate_reach: float,
+                tail: int) -> tuple[np.ndarray, np.ndarray]:
+        """(the law's inputs over the first N intervals, (N, n_u): δ', then B_fl … B_rr with
+        wheel brakes, then F, in N; the states x_0 … x_N+tail (e_y, e_ψ unwrapped from x_0's,
+        vx, vy, wz, δ)) from ``state`` at global sub-step k, the running state ``cs`` with
+        ``steer`` now: the law drives all of it, or, given a ``plan`` (N, n_u, the same
+        units), the plan's inputs held interval by interval as the kernel holds a planned
+        kind's, then the law for the ``tail`` intervals after it."""
+        x = state.copy()
+        cs = cs.copy()
+        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k * self.substep, 0.0
+        n, h, m = self._n, self.substep, self._m
+        out = np.zeros((n, len(self._held) + 1))
+        states = np.empty((n + tail + 1, 7))
+        states[0] = (*x, steer)
+        never = 1 << 62
+        cs[L.NEXT_K] = k if plan is None else never
+        for j in range(n + tail):
+            k0 = k + j * m
+            if plan is not None and j < n:
+                rate = min(max(float(plan[j, 0]), -rate_reach - steer / (m * h)),
+                           rate_reach - steer / (m * h))
+                cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k0 * h, rate
+                cs[self._held] = plan[j, 1:]
+                control = self.planned
+            else:
+                if plan is not None and j == n:
+                    cs[L.NEXT_K] = k0  # the law takes over from the plan's end
+                control = self._fast
+            before = steer
+            if j < n and plan is None:
+                integrate.run_steps(x, k0, self._first, h, self._model, self._params,
+                                    control, cs, self._path, self._min_speed, never,
+                                    self._log, 0)
+                start = cs[self._held]
+                integrate.run_steps(x, k0 + self._first, m - self._first, h, self._model,
+                                    self._params, control, cs, self._path, self._min_speed,
+                                    never, self._log, 0)
+            else:
+                integrate.run_steps(x, k0, m, h, self._model, self._params, control, cs,
+                                    self._path, self._min_speed, never, self._log, 0)
+            steer = cs[L.D_U] + cs[L.RATE] * ((k0 + m) * h - cs[L.T_U])
+            steer = min(max(steer, -self._max_steer), self._max_steer)
+            if j < n and plan is None:
+                out[j, 0] = (steer - before) / (m * h)
+                out[j, 1:] = 0.5 * (start + cs[self._held])
+            states[j + 1] = (*x, steer)
+        e_y, e_psi, _ = self._reference.along(states[:, 3], states[:, 4], states[:, 5])
+        e_psi = np.unwrap(e_psi)
+        frenet = np.column_stack([e_y, e_psi - e_psi[0] + wrap_angle(e_psi[0]),
+                                  states[:, 0], states[:, 1], states[:, 2], states[:, 6]])
+        return out, frenet
 
 
 class Takeover:
@@ -142,9 +242,10 @@ class Takeover:
                                    tyres=tyres, reference=reference, substep=substep,
                                    min_speed=min_speed)
         self._next_plan = 0
+        self._driver = self._control  # the record the kernel runs: a planner may hand over
         if self.planner is not None:
             self._plan_at(0)
-        integrate.log_state(self._state, 0, self._h, self._model, self._params, self._control,
+        integrate.log_state(self._state, 0, self._h, self._model, self._params, self._driver,
                             self._cstate, self._path, self._min_speed, self._log, 0)
         self._rows = 1
 
@@ -206,11 +307,14 @@ class Takeover:
         return self.state
 
     def _plan_at(self, k: int) -> None:
-        """The planner's update at global sub-step k; the next one an update period on (the
-        kernel's own schedule, ``NEXT_K``, is moved past it: the kernel only holds)."""
-        self.planner.update(k * self._h, self._state, self._cstate)
+        """The planner's update at global sub-step k; the next one an update period on. Until
+        then the kernel holds the plan's input (its own schedule, ``NEXT_K``, is moved past
+        it), or, where the planner hands this period over to the feedback law, runs that law
+        from its record (``FeedbackGuide``), updating from now on at its own rate."""
+        handed = self.planner.update(k * self._h, self._state, self._cstate)
         self._next_plan = k + int(self._control[L.UPDATE_STEPS])
-        self._cstate[L.NEXT_K] = self._next_plan
+        self._driver = self.planner.guide.control if handed else self._control
+        self._cstate[L.NEXT_K] = k if handed else self._next_plan
 
     def _integrate(self, n: int) -> EgoState:
         if self._diverged >= 0:
@@ -220,7 +324,7 @@ class Takeover:
         clock = costs.active
         start = time.perf_counter() if clock is not None else 0.0
         self._rows, first_kinematic, diverged = integrate.run_steps(
-            self._state, self._k, n, self._h, self._model, self._params, self._control,
+            self._state, self._k, n, self._h, self._model, self._params, self._driver,
             self._cstate, self._path, self._min_speed, self._steps_per_log, self._log, self._rows)
         if clock is not None:
             clock.kernel_s += time.perf_counter() - start
@@ -238,7 +342,8 @@ class Takeover:
         start of a stretch it has integrated (DESIGN §3.9)."""
         return (self._state.copy(), self._cstate.copy(), self._k, self._rows,
                 self._first_kinematic, self._diverged, self._last_kick, self.message,
-                None if self.planner is None else (self.planner.save(), self._next_plan))
+                None if self.planner is None else (self.planner.save(), self._next_plan,
+                                                   self._driver))
 
     def restore(self, saved: tuple) -> None:
         state, cstate, self._k, self._rows, self._first_kinematic, self._diverged, \
@@ -247,7 +352,7 @@ class Takeover:
         self._cstate[:] = cstate
         if self.planner is not None:
             self.planner.restore(planned[0])
-            self._next_plan = planned[1]
+            self._next_plan, self._driver = planned[1], planned[2]
 
     def kick(self, vx: float, vy: float, wz: float) -> None:
         """An impulse: the body velocities and the yaw rate jump to these (body frame); the

@@ -67,6 +67,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "mpc_qp_ms_p99": pa.float64(),
     "mpc_updates": pa.int64(),
     "mpc_fallbacks": pa.int64(),
+    "mpc_handed": pa.int64(),
     "status": pa.string(),
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),

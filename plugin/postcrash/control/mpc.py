@@ -76,6 +76,7 @@ class MpcSpec:
     tolerance: float  # fewer where a QP moves no input by this share of its limit
     first_iterations: int  # at the first update (no plan to start from)
     max_iterations: int  # PIQP's, a solve's budget
+    guide: str = "none"  # "feedback" | "first" | "none": a plan to start from (its docs)
 
 
 @lru_cache(maxsize=16)
@@ -84,7 +85,8 @@ def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool
     """The rollout of n intervals and its linearisation, one function: (x_0, U (n_u × n),
     κ (1 × n)) → (x_1 … x_n (6 × n), A_0 … A_n−1 (6 × 6n), B_0 … B_n−1 (6 × n_u·n), each
     interval's advance along the path (1 × n)); an interval RK4_STEPS RK4 steps of the
-    single-track model on the path's frame, its curvature held."""
+    single-track model on the path's frame, its curvature held. With it the rollout alone
+    (the states and the advances), a tenth of its cost, for the line search."""
     x, kappa = ca.SX.sym("x", N_X), ca.SX.sym("kappa")
     n_u = 6 if brakes else 2
     u = ca.SX.sym("u", n_u)
@@ -107,15 +109,32 @@ def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         s = s + h / 6 * (s1 + 2 * s2 + 2 * s3 + s4)
     step = ca.Function("step", [x, u, kappa], [xk, ca.jacobian(xk, x), ca.jacobian(xk, u), s])
+    move = ca.Function("move", [x, u, kappa], [xk, s])
     x0, us, ks = ca.MX.sym("x0", N_X), ca.MX.sym("u", n_u, n), ca.MX.sym("kappa", 1, n)
     states, a_st, b_in, ds = [], [], [], []
     xi = x0
     for k in range(n):  # unrolled: one function of the whole horizon
         xi, a, b, d = step(xi, us[:, k], ks[0, k])
         states.append(xi), a_st.append(a), b_in.append(b), ds.append(d)
-    return ca.Function("nominal", [x0, us, ks],
-                       [ca.horzcat(*states), ca.horzcat(*a_st), ca.horzcat(*b_in),
-                        ca.horzcat(*ds)]).expand()
+    nominal = _shared(ca.Function("nominal", [x0, us, ks],
+                                  [ca.horzcat(*states), ca.horzcat(*a_st), ca.horzcat(*b_in),
+                                   ca.horzcat(*ds)]))
+    states, ds = [], []
+    xi = x0
+    for k in range(n):
+        xi, d = move(xi, us[:, k], ks[0, k])
+        states.append(xi), ds.append(d)
+    return nominal, _shared(ca.Function("rollout", [x0, us, ks],
+                                        [ca.horzcat(*states), ca.horzcat(*ds)]))
+
+
+def _shared(function: ca.Function) -> ca.Function:
+    """``function`` expanded to SX with its common subexpressions computed once: the same
+    results bit for bit, in about half the time (the horizon's rollout and linearisation
+    1.56 → 0.84 ms, the rollout 0.22 → 0.14 ms)."""
+    expanded = function.expand()
+    inputs = expanded.sx_in()
+    return ca.Function(function.name(), inputs, expanded.call(inputs), {"cse": True})
 
 
 class Layout:
@@ -218,7 +237,7 @@ class Planner:
         self.n_u = 6 if self.brakes else 2
         self.vx_ref = vx_ref
         self.hold = hold_force_n / KN
-        self.nominal = _nominal(model, tyres, vehicle.as_tuple(), vehicle.track_m,
+        self.nominal, self.rollout = _nominal(model, tyres, vehicle.as_tuple(), vehicle.track_m,
                                 self.brakes, self.dt, self.n)
         self.layout = _layout(self.n, self.n_u, self.brakes,
                               self.brakes and math.isfinite(limits.max_brake_n))
@@ -227,8 +246,10 @@ class Planner:
         self.solver: piqp.SparseSolver | None = None
         self.recorded: list | None = None
         self.plan: Plan | None = None
+        self.guide = None  # the feedback law's inputs from a state (takeover.FeedbackGuide)
         self.peak = 0.0  # the largest |e_y| measured at an update so far
         self.fallbacks = 0
+        self.handed = 0  # updates that handed their period over to the feedback law
         self.solve_s: list[float] = []  # each update's planning: rollouts, linearisations, QPs
         self.qp_s: list[float] = []  # each QP's solve
 
@@ -262,9 +283,11 @@ class Planner:
 
     # The update --------------------------------------------------------------------------
 
-    def update(self, t: float, state: np.ndarray, cs: np.ndarray) -> None:
+    def update(self, t: float, state: np.ndarray, cs: np.ndarray) -> bool:
         """The update at t (s since the impact) from ``state`` (vx, vy, wz, x, y, ψ): the
-        plan's first input into the running state ``cs``, as the kernel holds it."""
+        plan's first input into the running state ``cs``, as the kernel holds it. True where
+        it hands the period over to the feedback law instead (``guide``): its closed loop
+        from now costs no more over the horizon than the plan's prediction."""
         vx, vy, wz, x, y, psi = (float(v) for v in state)
         e_y, e_psi, station = self.reference.along(np.array([x]), np.array([y]),
                                                    np.array([psi]))
@@ -276,10 +299,22 @@ class Planner:
         u = self._shifted(t)
         kappa = self._curvature(float(station[0]), None)
         solved = False
+        cost = self._cost(self._rolled(x0, u, kappa)[0], u)
+        guided = None
+        k = round(t / self.guide.substep) if self.guide is not None else 0
+        if self.guide is not None and (self.plan is None or self.spec.guide == "feedback"):
+            # The law's closed loop over the horizon and a horizon's tail after it: the plan
+            # is held only where its prediction, with the law's tail, does better.
+            guided, closed = self.guide.rollout(k, state, cs, steer, None, 0.0, self.n)
+            guided[:, 1:] /= KN
+            guided = np.clip(guided, self.u_lo, self.u_hi)
+            closed_score = self._score(closed)
+            guided_cost = self._cost(self._rolled(x0, guided, kappa)[0], guided)
+            if guided_cost < cost or self.plan is None:
+                u, cost = guided, guided_cost
         xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
-        cost = self._cost(xs, u)
-        for _ in range(self.spec.first_iterations if self.plan is None else
-                       self.spec.iterations):
+        iterations = self.spec.first_iterations if self.plan is None else self.spec.iterations
+        for it in range(iterations):
             du = self._solve(xs, u, a_blocks, b_blocks)
             if du is None:
                 break
@@ -289,19 +324,32 @@ class Planner:
             kappa = self._curvature(float(station[0]), ds)
             for step in (1.0, 0.5, 0.25):
                 trial = np.clip(u + step * du, self.u_lo, self.u_hi)
-                lin = self._linearised(x0, trial, kappa)
-                trial_cost = self._cost(lin[0], trial)
+                moved, moved_ds = self._rolled(x0, trial, kappa)
+                trial_cost = self._cost(moved, trial)
                 if trial_cost < cost:
                     break
             else:
                 break  # no step improves the plan: it stands
-            u, cost = trial, trial_cost
-            xs, a_blocks, b_blocks, ds = lin
+            u, cost, ds = trial, trial_cost, moved_ds
             if np.max(np.abs(step * du) / self.u_scale) < self.spec.tolerance:
                 break  # the plan moved by less than the tolerance: converged
+            if it + 1 < iterations:  # another QP: about the new plan
+                xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
         if not solved:
             self.fallbacks += 1
+        if guided is not None:
+            reach = self.limits.max_steer_rad / self.period
+            scaled = u.copy()
+            scaled[:, 1:] *= KN
+            _, planned = self.guide.rollout(k, state, cs, steer, scaled, reach, self.n)
+            handed = closed_score <= self._score(planned)
+        else:
+            handed = False
         self.solve_s.append(time.perf_counter() - start)
+        if handed:
+            self.plan = Plan(t, guided)
+            self.handed += 1
+            return True
         self.plan = Plan(t, u)
         first = u[0]
         # The steering ramps for an update period: within its limit at the period's end too
@@ -312,6 +360,7 @@ class Planner:
         cs[L.F_U] = KN * float(first[-1])
         if self.brakes:
             cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (KN * float(b) for b in first[1:5])
+        return False
 
     def _cost(self, xs: np.ndarray, u: np.ndarray) -> float:
         """The QP's cost of a plan on the nonlinear rollout xs: the peak |e_y| (the past's
@@ -322,6 +371,18 @@ class Planner:
         peak = max(self.peak, float(np.max(np.abs(xs[1:, EY]))))
         return (self.spec.peak_weight * peak + float(np.sum(self.w_x * dev * dev))
                 + float(np.sum(self.w_u * u * u)))
+
+    def _score(self, xs: np.ndarray) -> float:
+        """A predicted outcome's cost (states x_0 … x_M at the plan's intervals, beyond its
+        horizon too): the peak |e_y| (the past's too), the states' weighted squares per
+        second, the last state's terminal weights."""
+        dev = xs[1:].copy()
+        dev[:, VX] -= self.vx_ref
+        dev[:, EPSI] -= 2.0 * math.pi * np.round(xs[1:, EPSI] / (2.0 * math.pi))
+        w = self.w_x[0]
+        peak = max(self.peak, float(np.max(np.abs(xs[1:, EY]))))
+        return (self.spec.peak_weight * peak + float(np.sum(w * dev * dev))
+                + float(np.sum((self.w_x[-1] - w) * dev[-1] * dev[-1])))
 
     def _shifted(self, t: float) -> np.ndarray:
         """The last plan's inputs from t on, on the new grid (its last held beyond its end);
@@ -351,6 +412,11 @@ class Planner:
         a_blocks = np.asarray(a_st).reshape(N_X, self.n, N_X).transpose(1, 0, 2)
         b_blocks = np.asarray(b_in).reshape(N_X, self.n, self.n_u).transpose(1, 0, 2)
         return xs, a_blocks, b_blocks, np.asarray(ds).ravel()
+
+    def _rolled(self, x0, u, kappa):
+        """(states x_0 … x_N, each interval's advance along the path) of inputs u from x0."""
+        xs, ds = self.rollout(x0, u.T, kappa.reshape(1, -1))
+        return np.vstack([x0, np.asarray(xs).T]), np.asarray(ds).ravel()
 
     def _solve(self, xs, u, a_blocks, b_blocks) -> np.ndarray | None:
         """The QP about (xs, u): δu (N, n_u), or None where it fails or runs out of
@@ -413,10 +479,11 @@ class Planner:
     # A run's record ------------------------------------------------------------------------
 
     def save(self) -> tuple:
-        return (self.plan, self.peak, self.fallbacks, len(self.solve_s), len(self.qp_s))
+        return (self.plan, self.peak, self.fallbacks, self.handed, len(self.solve_s),
+                len(self.qp_s))
 
     def restore(self, saved: tuple) -> None:
-        self.plan, self.peak, self.fallbacks, solves, qps = saved
+        self.plan, self.peak, self.fallbacks, self.handed, solves, qps = saved
         del self.solve_s[solves:]
         del self.qp_s[qps:]
 
@@ -429,7 +496,8 @@ class Planner:
 
         return {"mpc_solve_ms_p50": ms(self.solve_s, 50), "mpc_solve_ms_p99": ms(self.solve_s, 99),
                 "mpc_qp_ms_p50": ms(self.qp_s, 50), "mpc_qp_ms_p99": ms(self.qp_s, 99),
-                "mpc_updates": len(self.solve_s), "mpc_fallbacks": self.fallbacks}
+                "mpc_updates": len(self.solve_s), "mpc_fallbacks": self.fallbacks,
+                "mpc_handed": self.handed}
 
 
 @lru_cache(maxsize=8)

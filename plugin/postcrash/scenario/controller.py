@@ -49,6 +49,11 @@ class MpcSection(Section):
         4000, description=(
             "[-] The QP solver's iterations a solve may take; one that needs more keeps the "
             "last plan's input (counted in `mpc_fallbacks`)."))
+    guide: Literal["feedback", "first", "none"] = Field(
+        "feedback", description=(
+            "The plan an update may start from besides the last one, shifted: `feedback`, at "
+            "every update the feedback law's inputs from the state then (the cheaper of the "
+            "two is iterated on); `first`, at the first update only; `none`, neither."))
 
     def spec(self):
         from postcrash.control.mpc import MpcSpec
