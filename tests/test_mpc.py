@@ -1,6 +1,6 @@
 """The model-predictive controller (DESIGN §3.12, ``control.kind = "mpc"``): a planner
 outside the kernel, its updates cut into the run at its rate; the same run twice bit for bit;
-its inputs within the actuators' limits; the same in a batch as alone."""
+its inputs within the actuators' limits; the same in a batch as alone, and on Dask."""
 
 import tomllib
 from pathlib import Path
@@ -86,6 +86,10 @@ seed = 3
         assert row["mpc_updates"] == single["mpc_updates"] == 60
         assert row["mpc_fallbacks"] == single["mpc_fallbacks"]
     assert all(r["mpc_updates"] is None for r in rows if r["control.kind"] == "feedback")
+    # On a local Dask cluster (a real scheduler and two workers): the same rows.
+    run_batch(experiment, tmp_path / "dask", workers=2, dask="local")
+    on_dask = pq.read_table(tmp_path / "dask" / "results.parquet").drop(list(TIMING_COLUMNS))
+    assert on_dask.equals(table.drop(list(TIMING_COLUMNS)))
 
 
 def test_an_mpc_interval_not_a_whole_number_of_updates_is_refused(tmp_path):
@@ -136,3 +140,15 @@ def test_mpc_does_no_worse_than_its_base_the_feedback_law(tmp_path):
     alone = _run(_side(mpc={"guide": "none"}), tmp_path / "alone").metrics
     assert alone["mpc_handed"] == 0
     assert alone["peak_lateral_deviation_m"] != mpc["peak_lateral_deviation_m"]
+
+
+def test_a_period_handed_over_is_the_feedback_laws_own_bit_for_bit(tmp_path):
+    """Below ``base_below_mps`` the feedback law drives, unplanned: above every speed the
+    run is the feedback's run, bit for bit (the law at its own rate, from its own record)."""
+    data = _side()
+    data["control"] = {"kind": "feedback"}
+    feedback = _run(data, tmp_path / "feedback")
+    handed = _run(_side(mpc={"base_below_mps": 1000.0}), tmp_path / "handed")
+    assert handed.metrics["mpc_handed"] == handed.metrics["mpc_updates"] == 60
+    for name, column in feedback.trajectory.items():
+        assert np.array_equal(column, handed.trajectory[name]), name

@@ -146,3 +146,16 @@ def test_a_batch_adds_the_oracles_columns_to_the_runs_that_failed(tmp_path):
     assert none["oracle_converged"] == 1 and none["recoverable"] == 1
     assert none["recovered_of_recoverable"] == 0.0
     assert none["peak_minus_oracle_m"]["p50"] > 0.0
+
+
+def test_the_oracle_warm_starts_from_an_mpc_run(tmp_path, capsys):
+    """``postcrash optimal`` of a scenario under mpc: its warm start is the mpc's run, and
+    its peak no worse than that run's."""
+    out = tmp_path / "opt"
+    rc = main(["optimal", str(REPO / "scenarios" / "paper_case1_generalized.toml"), "-o",
+               str(out), "--set", "duration=10.0", "--set", "control.kind=mpc"])
+    assert rc == 0, capsys.readouterr().err
+    record = json.loads((out / "optimal.json").read_text())
+    warm = record["warm_start"]
+    assert warm["control"] == "mpc" and warm["recovered"] is True
+    assert record["peak_lateral_deviation_m"] <= warm["peak_lateral_deviation_m"]

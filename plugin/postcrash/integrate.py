@@ -359,6 +359,7 @@ class Kernel(NamedTuple):
     run_steps: Callable
     log_state: Callable
     batch: Callable
+    intervals: Callable
 
 
 @functools.cache
@@ -401,7 +402,45 @@ def kernel(model: int, kind: int, brakes: bool = False, feedforward: bool = Fals
                 model, kind, brakes, feedforward, states[r], 0, n, h, params[r], controls[r],
                 cstates[r], path, min_speed[r], steps_per_log, out[r], 1)
 
-    return Kernel(run_steps, log_state, batch)
+    @njit(cache=True)
+    def intervals(state, k0, n, m, first, h, params, c, cs, path, min_speed, plan, held,
+                  reach, max_steer, log, at_first, at_end, states):
+        # A prediction of n intervals of m steps (a model-predictive controller's, with the
+        # run's own kernel): the running state after the first ``first`` steps of each and at
+        # its end, the state at its end. Interval j of ``plan`` (its rows, j < len(plan)) sets
+        # the held inputs first, as a planned kind's update does: the steering ramps from
+        # where it is at the rate plan[j, 0] (within ±max_steer at the interval's end, and
+        # ±reach), the running state's ``held`` entries plan[j, 1:]. Returns the intervals
+        # predicted: fewer where RK4 diverged.
+        never = 1 << 62
+        for j in range(n):
+            k = k0 + j * m
+            if j < plan.shape[0]:
+                d = cs[L.D_U] + cs[L.RATE] * (k * h - cs[L.T_U])
+                d = min(max(d, -max_steer), max_steer)
+                period = m * h
+                rate = min(max(plan[j, 0], -reach - d / period), reach - d / period)
+                cs[L.D_U], cs[L.T_U], cs[L.RATE] = d, k * h, rate
+                for i in range(held.shape[0]):
+                    cs[held[i]] = plan[j, 1 + i]
+            done = 0
+            if first > 0:
+                _, _, diverged = _advance(model, kind, brakes, feedforward, state, k, first, h,
+                                          params, c, cs, path, min_speed, never, log, 0)
+                at_first[j] = cs
+                done = first
+                if diverged >= 0:
+                    return j
+            _, _, diverged = _advance(model, kind, brakes, feedforward, state, k + done,
+                                      m - done, h, params, c, cs, path, min_speed, never, log,
+                                      0)
+            if diverged >= 0:
+                return j
+            at_end[j] = cs
+            states[j] = state
+        return n
+
+    return Kernel(run_steps, log_state, batch, intervals)
 
 
 def _kernel_of(model, c) -> Kernel:
@@ -416,6 +455,15 @@ def run_steps(state, k0, n, h, model, params, c, cs, path, min_speed, steps_per_
     or -1, the step that diverged or -1)."""
     return _kernel_of(model, c).run_steps(state, k0, n, h, params, c, cs, path, min_speed,
                                           steps_per_log, out, row)
+
+
+def run_intervals(state, k0, n, m, first, h, model, params, c, cs, path, min_speed, plan,
+                  held, reach, max_steer, log, at_first, at_end, states):
+    """A prediction of n intervals of m steps from global step k0 (``Kernel.intervals``,
+    compiled for the model and the kind of ``c``)."""
+    return _kernel_of(model, c).intervals(state, k0, n, m, first, h, params, c, cs, path,
+                                          min_speed, plan, held, reach, max_steer, log,
+                                          at_first, at_end, states)
 
 
 def log_state(state, k, h, model, params, c, cs, path, min_speed, out, row):

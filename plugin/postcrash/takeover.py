@@ -145,8 +145,8 @@ class FeedbackGuide:
         self._m = steps_in(interval_s, substep, "mpc.dt_s")
         self._first = min(int(self._fast[L.UPDATE_STEPS]), self._m)
         self._n = intervals
-        self._held = ([L.B_FL, L.B_FR, L.B_RL, L.B_RR, L.F_U] if control.brakes_wheels()
-                      else [L.F_U])
+        self._held = np.array([L.B_FL, L.B_FR, L.B_RL, L.B_RR, L.F_U]
+                              if control.brakes_wheels() else [L.F_U], dtype=np.int64)
         self._log = integrate.new_log(1)
         self._max_steer = float(self.control[L.MAX_STEER])
 
@@ -159,49 +159,50 @@ class FeedbackGuide:
         ``steer`` now: the law drives all of it, or, given a ``plan`` (N, n_u, the same
         units), the plan's inputs held interval by interval as the kernel holds a planned
         kind's, then the law for the ``tail`` intervals after it."""
+        n, h, m = self._n, self.substep, self._m
+        total = n + tail
         x = state.copy()
         cs = cs.copy()
-        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k * self.substep, 0.0
-        n, h, m = self._n, self.substep, self._m
+        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k * h, 0.0
+        at_first = np.zeros((total, L.N_CSTATE))
+        at_end = np.zeros((total, L.N_CSTATE))
+        states = np.zeros((total, 6))
+        no_plan = np.zeros((0, len(self._held) + 1))
+        if plan is None:
+            cs[L.NEXT_K] = k
+            done = integrate.run_intervals(
+                x, k, total, m, self._first, h, self._model, self._params, self._fast, cs,
+                self._path, self._min_speed, no_plan, self._held, 0.0, self._max_steer,
+                self._log, at_first, at_end, states)
+        else:
+            cs[L.NEXT_K] = 1 << 62
+            done = integrate.run_intervals(
+                x, k, n, m, 0, h, self._model, self._params, self.planned, cs, self._path,
+                self._min_speed, plan, self._held, rate_reach, self._max_steer, self._log,
+                at_first, at_end, states)
+            if done == n:
+                cs[L.NEXT_K] = k + n * m  # the law takes over from the plan's end
+                done += integrate.run_intervals(
+                    x, k + n * m, tail, m, 0, h, self._model, self._params, self._fast, cs,
+                    self._path, self._min_speed, no_plan, self._held, 0.0, self._max_steer,
+                    self._log, at_first[n:], at_end[n:], states[n:])
+        if done < total:  # RK4 diverged: the prediction stays where it was
+            last = states[done - 1] if done else state
+            states[done:] = last
+            at_end[done:] = at_end[done - 1] if done else cs
+        ends = (k + m * np.arange(1, total + 1)) * h
+        steers = np.concatenate([[steer], np.clip(
+            at_end[:, L.D_U] + at_end[:, L.RATE] * (ends - at_end[:, L.T_U]),
+            -self._max_steer, self._max_steer)])
         out = np.zeros((n, len(self._held) + 1))
-        states = np.empty((n + tail + 1, 7))
-        states[0] = (*x, steer)
-        never = 1 << 62
-        cs[L.NEXT_K] = k if plan is None else never
-        for j in range(n + tail):
-            k0 = k + j * m
-            if plan is not None and j < n:
-                rate = min(max(float(plan[j, 0]), -rate_reach - steer / (m * h)),
-                           rate_reach - steer / (m * h))
-                cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k0 * h, rate
-                cs[self._held] = plan[j, 1:]
-                control = self.planned
-            else:
-                if plan is not None and j == n:
-                    cs[L.NEXT_K] = k0  # the law takes over from the plan's end
-                control = self._fast
-            before = steer
-            if j < n and plan is None:
-                integrate.run_steps(x, k0, self._first, h, self._model, self._params,
-                                    control, cs, self._path, self._min_speed, never,
-                                    self._log, 0)
-                start = cs[self._held]
-                integrate.run_steps(x, k0 + self._first, m - self._first, h, self._model,
-                                    self._params, control, cs, self._path, self._min_speed,
-                                    never, self._log, 0)
-            else:
-                integrate.run_steps(x, k0, m, h, self._model, self._params, control, cs,
-                                    self._path, self._min_speed, never, self._log, 0)
-            steer = cs[L.D_U] + cs[L.RATE] * ((k0 + m) * h - cs[L.T_U])
-            steer = min(max(steer, -self._max_steer), self._max_steer)
-            if j < n and plan is None:
-                out[j, 0] = (steer - before) / (m * h)
-                out[j, 1:] = 0.5 * (start + cs[self._held])
-            states[j + 1] = (*x, steer)
-        e_y, e_psi, _ = self._reference.along(states[:, 3], states[:, 4], states[:, 5])
+        if plan is None:
+            out[:, 0] = np.diff(steers[:n + 1]) / (m * h)
+            out[:, 1:] = 0.5 * (at_first[:n][:, self._held] + at_end[:n][:, self._held])
+        pose = np.vstack([state, states])
+        e_y, e_psi, _ = self._reference.along(pose[:, 3], pose[:, 4], pose[:, 5])
         e_psi = np.unwrap(e_psi)
         frenet = np.column_stack([e_y, e_psi - e_psi[0] + wrap_angle(e_psi[0]),
-                                  states[:, 0], states[:, 1], states[:, 2], states[:, 6]])
+                                  pose[:, 0], pose[:, 1], pose[:, 2], steers])
         return out, frenet
 
 

@@ -55,7 +55,10 @@ from postcrash.vehicle import VehicleParams
 KN = 1000.0  # the QP's forces in kN
 EY, EPSI, VX, VY, WZ, DELTA = range(6)
 N_X = 6
-RK4_STEPS = 2  # RK4 steps an interval of the plan, in the rollout and its linearisation
+RK4_STEPS = 2  # RK4 steps an interval of the plan's rollout
+# RK4 steps an interval of its linearisation: one halves its cost (1.23 → 0.67 ms) and
+# leaves the plan as good (the line search and the base judge a step on the rollout).
+JACOBIAN_RK4_STEPS = 1
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,8 @@ class MpcSpec:
     first_iterations: int  # at the first update (no plan to start from)
     max_iterations: int  # PIQP's, a solve's budget
     guide: str = "none"  # "feedback" | "first" | "none": a plan to start from (its docs)
+    base_below_mps: float = 0.0  # m/s: slower (the CG's speed), the feedback law drives
+    tail_s: float = 2.5  # s: the law's drive after a plan's horizon, in judging the plan
 
 
 @lru_cache(maxsize=16)
@@ -85,8 +90,9 @@ def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool
     """The rollout of n intervals and its linearisation, one function: (x_0, U (n_u × n),
     κ (1 × n)) → (x_1 … x_n (6 × n), A_0 … A_n−1 (6 × 6n), B_0 … B_n−1 (6 × n_u·n), each
     interval's advance along the path (1 × n)); an interval RK4_STEPS RK4 steps of the
-    single-track model on the path's frame, its curvature held. With it the rollout alone
-    (the states and the advances), a tenth of its cost, for the line search."""
+    single-track model on the path's frame, its curvature held, A_k and B_k those of
+    JACOBIAN_RK4_STEPS steps from x_k. With it the rollout alone (the states and the
+    advances), a fifth of its cost, for the line search."""
     x, kappa = ca.SX.sym("x", N_X), ca.SX.sym("kappa")
     n_u = 6 if brakes else 2
     u = ca.SX.sym("u", n_u)
@@ -99,22 +105,28 @@ def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool
         s_dot, dey, depsi = frenet_rates(vx, vy, wz, e_y, e_psi, kappa)
         return ca.vertcat(dey, depsi, dvx, dvy, dwz, u[0]), s_dot
 
-    h = dt / RK4_STEPS
-    xk, s = x, 0.0
-    for _ in range(RK4_STEPS):
-        k1, s1 = rhs(xk)
-        k2, s2 = rhs(xk + h / 2 * k1)
-        k3, s3 = rhs(xk + h / 2 * k2)
-        k4, s4 = rhs(xk + h * k3)
-        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        s = s + h / 6 * (s1 + 2 * s2 + 2 * s3 + s4)
-    step = ca.Function("step", [x, u, kappa], [xk, ca.jacobian(xk, x), ca.jacobian(xk, u), s])
+    def rk4(steps):
+        h = dt / steps
+        xk, s = x, 0.0
+        for _ in range(steps):
+            k1, s1 = rhs(xk)
+            k2, s2 = rhs(xk + h / 2 * k1)
+            k3, s3 = rhs(xk + h / 2 * k2)
+            k4, s4 = rhs(xk + h * k3)
+            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            s = s + h / 6 * (s1 + 2 * s2 + 2 * s3 + s4)
+        return xk, s
+
+    xk, s = rk4(RK4_STEPS)
     move = ca.Function("move", [x, u, kappa], [xk, s])
+    xj, _ = rk4(JACOBIAN_RK4_STEPS)
+    slope = ca.Function("slope", [x, u, kappa], [ca.jacobian(xj, x), ca.jacobian(xj, u)])
     x0, us, ks = ca.MX.sym("x0", N_X), ca.MX.sym("u", n_u, n), ca.MX.sym("kappa", 1, n)
     states, a_st, b_in, ds = [], [], [], []
     xi = x0
     for k in range(n):  # unrolled: one function of the whole horizon
-        xi, a, b, d = step(xi, us[:, k], ks[0, k])
+        a, b = slope(xi, us[:, k], ks[0, k])
+        xi, d = move(xi, us[:, k], ks[0, k])
         states.append(xi), a_st.append(a), b_in.append(b), ds.append(d)
     nominal = _shared(ca.Function("nominal", [x0, us, ks],
                                   [ca.horzcat(*states), ca.horzcat(*a_st), ca.horzcat(*b_in),
@@ -233,6 +245,7 @@ class Planner:
         self.period = period_s
         self.dt = spec.dt_s or period_s
         self.n = max(1, round(spec.horizon_s / self.dt))
+        self.tail = max(0, round(spec.tail_s / self.dt))
         self.brakes = limits.wheel_brake_n is not None
         self.n_u = 6 if self.brakes else 2
         self.vx_ref = vx_ref
@@ -296,6 +309,14 @@ class Planner:
         x0 = np.array([e_y[0], wrap_angle(e_psi[0]), vx, vy, wz, steer])
         self.peak = max(self.peak, abs(float(e_y[0])))
         start = time.perf_counter()
+        if (self.guide is not None and self.spec.guide == "feedback"
+                and math.hypot(vx, vy) < self.spec.base_below_mps):
+            # Slow, the horizon sees no way back that does not first move off the path: the
+            # plan would stop the car where it is, across the road. The law drives on.
+            self.plan = None if self.plan is None else Plan(t, self._shifted(t))
+            self.handed += 1
+            self.solve_s.append(time.perf_counter() - start)
+            return True
         u = self._shifted(t)
         kappa = self._curvature(float(station[0]), None)
         solved = False
@@ -305,7 +326,7 @@ class Planner:
         if self.guide is not None and (self.plan is None or self.spec.guide == "feedback"):
             # The law's closed loop over the horizon and a horizon's tail after it: the plan
             # is held only where its prediction, with the law's tail, does better.
-            guided, closed = self.guide.rollout(k, state, cs, steer, None, 0.0, self.n)
+            guided, closed = self.guide.rollout(k, state, cs, steer, None, 0.0, self.tail)
             guided[:, 1:] /= KN
             guided = np.clip(guided, self.u_lo, self.u_hi)
             closed_score = self._score(closed)
@@ -341,7 +362,7 @@ class Planner:
             reach = self.limits.max_steer_rad / self.period
             scaled = u.copy()
             scaled[:, 1:] *= KN
-            _, planned = self.guide.rollout(k, state, cs, steer, scaled, reach, self.n)
+            _, planned = self.guide.rollout(k, state, cs, steer, scaled, reach, self.tail)
             handed = closed_score <= self._score(planned)
         else:
             handed = False

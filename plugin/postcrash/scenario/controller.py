@@ -39,7 +39,7 @@ class MpcSection(Section):
     terminal_factor: NonNegative = Field(
         10.0, description="[s] The horizon's last state weighs this many seconds more.")
     iterations: Annotated[int, Field(ge=1)] = Field(
-        5, description="[-] QPs an update at most, each linearised about the last one's plan.")
+        1, description="[-] QPs an update at most, each linearised about the last one's plan.")
     tolerance: NonNegative = Field(
         0.01, description=(
             "[-] An update's QPs end where one moves no input by this share of its limit."))
@@ -49,6 +49,14 @@ class MpcSection(Section):
         4000, description=(
             "[-] The QP solver's iterations a solve may take; one that needs more keeps the "
             "last plan's input (counted in `mpc_fallbacks`)."))
+    base_below_mps: NonNegative = Field(
+        3.0, description=(
+            "[m/s] With `guide = \"feedback\"`: below this speed of the centre of gravity "
+            "the feedback law drives, unplanned."))
+    tail_s: NonNegative = Field(
+        2.5, description=(
+            "[s] With `guide = \"feedback\"`: how long the feedback law drives after a "
+            "plan's horizon in the prediction that judges the plan against the law."))
     guide: Literal["feedback", "first", "none"] = Field(
         "feedback", description=(
             "The plan an update may start from besides the last one, shifted: `feedback`, at "
