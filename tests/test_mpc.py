@@ -86,10 +86,12 @@ seed = 3
         assert row["mpc_updates"] == single["mpc_updates"] == 60
         assert row["mpc_fallbacks"] == single["mpc_fallbacks"]
     assert all(r["mpc_updates"] is None for r in rows if r["control.kind"] == "feedback")
-    # On a local Dask cluster (a real scheduler and two workers): the same rows.
-    run_batch(experiment, tmp_path / "dask", workers=2, dask="local")
-    on_dask = pq.read_table(tmp_path / "dask" / "results.parquet").drop(list(TIMING_COLUMNS))
-    assert on_dask.equals(table.drop(list(TIMING_COLUMNS)))
+    # On two processes (the mpc's runs in a pool after the kernel's) and on a local Dask
+    # cluster (a real scheduler and two workers): the same rows.
+    for name, dask in (("pool", None), ("dask", "local")):
+        run_batch(experiment, tmp_path / name, workers=2, dask=dask)
+        again = pq.read_table(tmp_path / name / "results.parquet").drop(list(TIMING_COLUMNS))
+        assert again.equals(table.drop(list(TIMING_COLUMNS))), name
 
 
 def test_an_mpc_interval_not_a_whole_number_of_updates_is_refused(tmp_path):

@@ -76,9 +76,22 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     base = str(experiment.base_path.parent)
     size = experiment.spec.chunk_size if model else 1
     if model and dask is None:
+        alone = []
+        if workers > 1:
+            # The planned kinds' runs (the MPC: the kernel cannot call its QP solver) run
+            # alone, as single runs, on ``workers`` processes after the kernel's runs.
+            from postcrash.batch.runs import planned
+
+            items = [experiment.item(r) for r in todo]
+            alone = [item for item in items if planned(item)]
+            todo = [r for r, item in zip(todo, items, strict=True) if not planned(item)]
         # Runs are drawn and laid out chunk by chunk, in the pipeline.
         chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
         execute.run_model_pipelined(chunks, experiment.item, str(path), base, workers, on_rows)
+        if alone:
+            execute.run_in_pool(execute.tasks_for(alone, 1),
+                                execute.work(False, str(path), base, None, None), on_rows,
+                                workers)
     else:
         items = [experiment.item(r) for r in todo]
         warm_dir = None
