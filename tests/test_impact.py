@@ -207,3 +207,48 @@ def test_a_striker_without_a_speed_is_refused(tmp_path):
     r = run_cli("check", scenario)
     assert r.returncode == 2
     assert "collision.striker.speed = missing: expected the striker's speed" in r.stderr
+
+
+def _approach(face: str, **striker) -> dict:
+    import tomllib
+
+    data = tomllib.loads((SCENARIOS / "side_impact_either_side.toml").read_text())
+    data["duration"] = 2.0
+    data["collision"]["striker"].update(face=face, approach_deg=70.0, offset_m=0.5, **striker)
+    return data
+
+
+def test_an_approach_angle_strikes_either_side_as_each_others_mirror(tmp_path):
+    """``approach_deg`` is the direction of travel toward the face struck: the same value on
+    the left face and the right gives mirrored impacts and recoveries, bit for bit (a
+    heading of −70° on the left, +70° on the right)."""
+    from postcrash.runner import run_scenario
+    from postcrash.scenario import validate
+
+    left, right = (run_scenario(validate(_approach(face), "t", base=SCENARIOS),
+                                tmp_path / face, "t", plot=False) for face in ("left", "right"))
+    for name in ("vy", "wz", "lateral_error", "heading_error", "steer"):
+        assert np.array_equal(left.trajectory[name], -right.trajectory[name]), name
+    assert left.trajectory["wz"][0] < 0.0 < right.trajectory["wz"][0]
+    assert left.metrics["peak_lateral_deviation_m"] == right.metrics["peak_lateral_deviation_m"]
+    by_heading = _approach("left")
+    del by_heading["collision"]["striker"]["approach_deg"]
+    by_heading["collision"]["striker"]["heading_deg"] = -70.0
+    same = run_scenario(validate(by_heading, "t", base=SCENARIOS), tmp_path / "h", "t",
+                        plot=False)
+    assert np.array_equal(same.trajectory["vy"], left.trajectory["vy"])
+
+
+@pytest.mark.parametrize(("edit", "needle"), [
+    (("approach_deg = 90.0", "approach_deg = 90.0\nheading_deg = -90.0"),
+     "either approach_deg or heading_deg, not both"),
+    (('face = "left"', 'face = "front"'), "a side face (left or right), not face = 'front'"),
+])
+def test_an_approach_angle_with_a_heading_or_off_a_side_is_refused(tmp_path, edit, needle):
+    text = (SCENARIOS / "side_impact_either_side.toml").read_text()
+    assert edit[0] in text
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(text.replace(edit[0], edit[1]))
+    result = run_cli("check", scenario)
+    assert result.returncode == 2
+    assert "collision.striker.approach_deg = 90.0" in result.stderr and needle in result.stderr

@@ -497,7 +497,7 @@ def primary_record(imp: impact.Impact, spec, x: float, y: float, psi: float,
     touching = Touch(ego_vid, striker_vid, 0.0, (x + c * px - sn * py, y + sn * px + c * py),
                      (c * nx - sn * ny, sn * nx + c * ny), imp.approach_mps)
     _, record = resolve(world(ego, ego_vid, psi), world(
-        imp.striker_before, striker_vid, psi + math.radians(spec.heading_deg)), 0.0, touching,
+        imp.striker_before, striker_vid, psi + math.radians(spec.heading)), 0.0, touching,
         spec.restitution, spec.contact_friction)
     return record
 

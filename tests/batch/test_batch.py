@@ -260,8 +260,10 @@ def shrunk(path, name: str, runs: int):
     text = re.sub(r"^runs = \d+$", f"runs = {runs}", text, flags=re.M)
     text = re.sub(r'^base = "\.\./(.*)"$',
                   lambda m: f'base = "{SCENARIOS / m[1]}"', text, flags=re.M)
-    path.write_text(text.replace('"control.kind" = {grid = ["none", "brake", "heuristic", '
-                                 '"feedback"]}', '"control.kind" = {grid = ["none", "feedback"]}'))
+    text, n = re.subn(r'^"control\.kind" = \{grid = \[.*\]\}$',
+                      '"control.kind" = {grid = ["none", "feedback"]}', text, flags=re.M)
+    assert n == 1
+    path.write_text(text)
     return path
 
 

@@ -354,7 +354,7 @@ class RoadHost:
             speed = section.speed if section.speed is not None else host["speed"]
             raise InputError(
                 f"{self._source}: collision.striker: {speed:.3g} m/s at heading_deg "
-                f"{section.heading_deg:g} on the ego's {section.face} face, the ego at "
+                f"{section.heading:g} on the ego's {section.face} face, the ego at "
                 f"{ego.speed:.3g} m/s at {self.impact_time:g} s: expected a striker that "
                 f"approaches the ego ({e})") from None
         if vehicle is not None:

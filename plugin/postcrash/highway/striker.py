@@ -54,7 +54,7 @@ def place_striker(ego, vehicle, section: StrikerSection,
     the ego's frame, heading ψ + h): its state after the impact, in its own body frame, its
     speed before it and its lane."""
     x, y, psi = from_highway(*ego.position, ego.heading)
-    start = EgoState(*struck.striker_in_world(x, y, psi, section.heading_deg))
+    start = EgoState(*struck.striker_in_world(x, y, psi, section.heading))
     bx, by, bpsi = start.x, start.y, start.psi
     lane = vehicle.lane_index
     speed_before = section.speed if section.speed is not None else float(vehicle.speed)

@@ -41,6 +41,11 @@ class StrikerSection(Section):
         -90.0, description=(
             "[deg] The striker's direction of travel, counter-clockwise from the ego's "
             "forward axis: −90 comes from the ego's left."))
+    approach_deg: Annotated[float, Field(gt=0.0, lt=180.0)] | None = Field(
+        None, description=(
+            "[deg] Instead of `heading_deg`, on a side: the striker's direction of travel "
+            "from the ego's forward axis toward the face it hits (90: square on; under 90: "
+            "moving forward with the ego), so one range draws impacts on either side."))
     wz: float = Field(0.0, description="[rad/s] The striker's yaw rate.")
     face: Literal["left", "right", "front", "rear"] = Field(
         "left", description="The ego's face it hits: `left`, `right`, `front` or `rear`.")
@@ -71,7 +76,22 @@ class StrikerSection(Section):
         if self.speed is None and self.vehicle is None:
             raise ValueError("speed|missing|the striker's speed (only a host's striker "
                              "vehicle brings its own)")
+        if self.approach_deg is not None:
+            if "heading_deg" in self.model_fields_set:
+                raise ValueError(f"approach_deg|{self.approach_deg}|either approach_deg or "
+                                 f"heading_deg, not both")
+            if self.face not in ("left", "right"):
+                raise ValueError(f"approach_deg|{self.approach_deg}|a side face (left or "
+                                 f"right), not face = {self.face!r}")
         return self
+
+    @property
+    def heading(self) -> float:
+        """The striker's direction of travel in the ego's frame (deg): ``heading_deg``, or
+        ``approach_deg`` toward its face (the left face from the left: −approach)."""
+        if self.approach_deg is None:
+            return self.heading_deg
+        return -self.approach_deg if self.face == "left" else self.approach_deg
 
     def body(self, where: impact.Contact, *, mass: float | None = None,
              length: float | None = None, width: float | None = None,
@@ -83,7 +103,7 @@ class StrikerSection(Section):
         width = self.width or width or self.DEFAULT_WIDTH
         iz = self.iz or mass * (length**2 + width**2) / 12.0
         speed = self.speed if self.speed is not None else speed
-        return impact.striker_body(where, mass, iz, length, speed, self.heading_deg, self.wz,
+        return impact.striker_body(where, mass, iz, length, speed, self.heading, self.wz,
                                    width)
 
     def strike(self, ego: impact.Body, ego_length: float, ego_width: float,

@@ -119,7 +119,7 @@ class Scenario(Section):
         try:
             model_impact(self, event)
         except impact.NoApproach as e:
-            raise ValueError(f"{key}|{striker.speed} m/s at heading_deg {striker.heading_deg} "
+            raise ValueError(f"{key}|{striker.speed} m/s at heading_deg {striker.heading} "
                              f"on the {striker.face} face|a striker that approaches the "
                              f"ego: {e}") from None
 

@@ -258,7 +258,7 @@ class Recovery(StepListener):
         # The striker in contact: its leading front corner at P (impact.striker_body).
         self.crash.striker = EgoRun(
             self.sim, self.scenario, self.event, label, self._dt, vid=striker.vehicle,
-            start=EgoState(*self.impact.striker_in_world(x, y, psi, striker.heading_deg)),
+            start=EgoState(*self.impact.striker_in_world(x, y, psi, striker.heading)),
             vehicle=params.with_overrides(m=self.impact.striker_before.mass,
                                           iz=self.impact.striker_before.iz),
             control=striker.control.spec(), touching=(vid,))
