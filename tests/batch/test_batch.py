@@ -103,7 +103,7 @@ def test_a_window_too_short_to_hold_is_unknown_in_a_row_as_in_a_single_run(tmp_p
     ("multi_event", 1040, ["sumo.seed", "collision.striker.speed", "collision.striker.heading_deg",
                           "collision.striker.mass", "collision.striker.offset_m",
                           "control.kind"]),
-    ("controllers", 10000, ["collision.vy0", "collision.wz0", "control.kind"]),
+    ("controllers", 12000, ["collision.vy0", "collision.wz0", "control.kind"]),
     ("model_mismatch", 2000, ["collision.vy0", "collision.wz0", "control.kind",
                               "control.design_model", "model.name"]),
 ])
@@ -127,7 +127,7 @@ def test_the_shipped_experiments_plan_their_runs(name, runs, keys):
             by_kind.setdefault(v["control.kind"], []).append((v["collision.vy0"],
                                                                v["collision.wz0"]))
         impacts = list(by_kind.values())
-        assert len(impacts) == 5 and all(i == impacts[0] for i in impacts)
+        assert len(impacts) == 6 and all(i == impacts[0] for i in impacts)
         assert len(set(impacts[0])) == 2000
 
 
