@@ -215,12 +215,11 @@ def test_a_batch_killed_before_its_end_leaves_nothing_behind(tmp_path, monkeypat
     assert row["status"] != "error"
     pids = [int(p.read_text()) for p in folder.glob("*.pid")]
     assert len(pids) == 2  # the zygote and the key's warm process
-    for conn in warm._connections.values():  # as the worker's death closes them
-        conn.close()
-    warm._connections.clear()
+    warm.close_connections()  # as the worker's death closes them
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and (
             folder.exists() or any(_state(pid) not in ("Z", None) for pid in pids)):
         time.sleep(0.1)
     assert not folder.exists()
     assert all(_state(pid) in ("Z", None) for pid in pids)  # ended (a zombie: ended)
+

@@ -37,15 +37,7 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     """
     # Imported here, not with the package: a worker process imports the package for its
     # tasks (batch.execute), and needs none of the figures, the summary or the store.
-    from postcrash.batch import execute, warm
     from postcrash.batch.experiment import load_experiment
-    from postcrash.batch.figures import figures
-    from postcrash.batch.oracle import add_oracle
-    from postcrash.batch.progress import Progress
-    from postcrash.batch.report import summary
-    from postcrash.batch.store import ResultStore
-    from postcrash.batch.tables import report_markdown
-    from postcrash.outputs import write_json
 
     experiment = load_experiment(path)
     if "backend" in experiment.keys:
@@ -56,7 +48,34 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
                          f"{experiment.base.backend!r} (expected oracle = \"none\")")
     if workers < 1:
         raise InputError(f"--workers {workers}: expected at least 1")
+    from postcrash.batch import warm
+
     plan = experiment.plan()
+    warm_dir = None
+    if experiment.base.backend == "sumo":  # runs of one traffic together (batch/warm.py)
+        warm_dir = warm.new_dir()
+        if dask in (None, "local"):  # the runs fork on this machine: its zygote starts now
+            warm.prestart(warm_dir, [experiment.item(r) for r in plan],
+                          str(experiment.base_path.parent))
+    try:
+        return _run(experiment, plan, path, target, workers, dask, resume, overwrite,
+                    warm_dir)
+    finally:
+        if warm_dir is not None:
+            warm.end_all(warm_dir)
+
+
+def _run(experiment, plan, path: Path, target: Path, workers: int, dask: str | None,
+         resume: bool, overwrite: bool, warm_dir: str | None) -> dict:
+    from postcrash.batch import execute, warm
+    from postcrash.batch.figures import figures
+    from postcrash.batch.oracle import add_oracle
+    from postcrash.batch.progress import Progress
+    from postcrash.batch.report import summary
+    from postcrash.batch.store import ResultStore
+    from postcrash.batch.tables import report_markdown
+    from postcrash.outputs import write_json
+
     store = ResultStore(target, experiment.fingerprint(), experiment.key_types(), resume,
                         str(path), len(plan), overwrite)
     todo = [r for r in plan if r.run_id not in store.done]
@@ -94,23 +113,18 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
                                 workers)
     else:
         items = [experiment.item(r) for r in todo]
-        warm_dir = None
-        if experiment.base.backend == "sumo":  # runs of one traffic together (batch/warm.py)
-            items = warm.in_turn(items, workers)
-            warm_dir = warm.new_dir()
-            if dask in (None, "local"):  # the workers run on this machine
-                warm.prestart(warm_dir)
+        if warm_dir is not None:
+            items = warm.in_turn(items, warm.in_flight(workers) if dask is None else workers)
         tasks = execute.tasks_for(items, size)
-        try:
-            if dask is not None:
-                fn = execute.work(model, str(path), base, keep, 1, states, warm_dir)
-                execute.run_on_dask(tasks, fn, on_rows, dask, workers)
-            else:
-                fn = execute.work(model, str(path), base, keep, None, states, warm_dir)
-                execute.run_in_pool(tasks, fn, on_rows, workers)
-        finally:
-            if warm_dir is not None:
-                warm.end_all(warm_dir)
+        if dask is not None:
+            fn = execute.work(model, str(path), base, keep, 1, states, warm_dir)
+            execute.run_on_dask(tasks, fn, on_rows, dask, workers)
+        elif warm_dir is not None:
+            fn = execute.work(model, str(path), base, keep, None, states)
+            execute.run_relayed(tasks, fn, on_rows, workers, str(path), base, keep, warm_dir)
+        else:
+            fn = execute.work(model, str(path), base, keep, None, states)
+            execute.run_in_pool(tasks, fn, on_rows, workers)
     table = store.merge()
     if experiment.spec.oracle != "none":
         table = add_oracle(table, experiment.spec.oracle, _scenario_of(experiment, plan),

@@ -1,5 +1,9 @@
 """Where the runs execute: this process and a local process pool, or a Dask cluster.
 
+A local SUMO batch whose runs fork from warm processes (batch/warm.py) needs no process of
+its own for them: threads of this one hand each run to its key's warm process and wait for
+its row, and only the runs that cannot be forked go to a process pool.
+
 Every finished task hands its rows to ``on_rows`` at once, so they are stored as they finish.
 A worker process that dies takes only its runs in flight: a local pool is rebuilt and those
 runs go again (at most ``MAX_ATTEMPTS`` times each); Dask reschedules them itself.
@@ -116,6 +120,47 @@ def run_in_pool(tasks: list[Task], fn, on_rows, workers: int) -> None:
                                          "times") for item in task.items])
             else:
                 pending.append(task)
+
+
+def run_relayed(tasks: list[Task], fn, on_rows, workers: int, source: str, base: str,
+                keep: str | None, warm_dir: str) -> None:
+    """SUMO runs on this machine: threads hand them to their keys' warm processes
+    (``warm.run_forked``), ``warm.in_flight(workers)`` at once; the runs that cannot be
+    forked (another warm-up, or no warm process) then go to a pool of ``workers`` processes
+    running ``fn``."""
+    flight = warm.in_flight(workers)
+    cold: list[Task] = []
+    pending = list(reversed(tasks))
+
+    def forked(task: Task) -> list[dict] | None:
+        rows = []
+        for item in task.items:
+            row = warm.run_forked(item, source, base, keep, warm_dir)
+            if row is None:
+                return None
+            rows.append(row)
+        return rows
+
+    with ThreadPoolExecutor(max_workers=flight, thread_name_prefix="postcrash-relay") as relay:
+        try:
+            futures = {}
+            while pending or futures:
+                while pending and len(futures) < flight:
+                    task = pending.pop()
+                    futures[relay.submit(forked, task)] = task
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    task = futures.pop(future)
+                    rows = future.result()
+                    if rows is None:
+                        cold.append(task)
+                    else:
+                        on_rows(rows)
+        finally:
+            pending.clear()
+    warm.close_connections()
+    if cold:
+        run_in_pool(cold, fn, on_rows, workers)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:

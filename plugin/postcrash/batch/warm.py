@@ -58,11 +58,19 @@ def new_dir() -> str:
     return str(Path(tempfile.gettempdir()) / f"postcrash-warm-{uuid.uuid4().hex[:12]}")
 
 
-def prestart(warm_dir: str) -> None:
-    """Start this machine's zygote now, in the background, while the workers start (a batch
-    whose workers run here)."""
+def prestart(warm_dir: str, items: list[Item], base: str) -> None:
+    """Start this machine's zygote now, in the background, while the batch gets ready (a
+    batch whose runs fork here): it loads the numba kernels of ``items``' controllers before it
+    forks the first warm process, so that none of them loads its own."""
     folder = Path(warm_dir)
     folder.mkdir(parents=True, exist_ok=True)
+    kinds = {}
+    for item in items:
+        data = item[2]
+        kinds.setdefault(_preload_key(_preload_models(data)), data)
+    part = folder / ".preload.pickle"
+    part.write_bytes(pickle.dumps((list(kinds.values()), str(Path(base).resolve()))))
+    os.replace(part, folder / "preload.pickle")
 
     def start() -> None:
         conn = _zygote(folder)
@@ -110,8 +118,16 @@ def _send(conn: socket.socket, message: object) -> None:
 
 # The worker's side ------------------------------------------------------------------------
 
-# By the warm process's socket: a Dask worker outlives its batch, and a warm process its key.
-_connections: dict[Path, socket.socket] = {}
+# By thread and the warm process's socket (a connection carries one request at a time): a
+# Dask worker outlives its batch, and a warm process its key.
+_connections: dict[tuple[int, Path], socket.socket] = {}
+
+
+def close_connections() -> None:
+    """Every connection of this process to a warm process closed (as its end closes them)."""
+    for conn in list(_connections.values()):
+        conn.close()
+    _connections.clear()
 
 
 def run_item(item: Item, source: str, base: str, keep: str | None,
@@ -119,16 +135,28 @@ def run_item(item: Item, source: str, base: str, keep: str | None,
     """One host-backend run: a SUMO run with ``sumo.warmup = "fork"`` forked from the warm
     process of its key (with ``warm_dir``), any other as ``run_host_item`` runs it. Never
     raises."""
+    row = run_forked(item, source, base, keep, warm_dir)
+    return row if row is not None else run_host_item(item, source, base, keep, warm_cache)
+
+
+def run_forked(item: Item, source: str, base: str, keep: str | None,
+               warm_dir: str | None) -> dict | None:
+    """The row of a SUMO run with ``sumo.warmup = "fork"``, forked from the warm process of
+    its key; None where it is not such a run or no warm process can be had (it goes from
+    SUMO's start, ``run_host_item``). It starts no simulation in this process, so threads
+    of one process may call it side by side. Never raises."""
+    if warm_dir is None:
+        return None
     start = time.perf_counter()
     base = str(Path(base).resolve())  # a child works in the warm process's folder
     keep = None if keep is None else str(Path(keep).resolve())
-    key = _key(item, source, base) if warm_dir is not None else None
+    key = _key(item, source, base)
     conn = _connection(Path(warm_dir), key, item, source, base) if key is not None else None
-    if conn is None:  # no warm process: the run from SUMO's start
-        return run_host_item(item, source, base, keep, warm_cache)
+    if conn is None:
+        return None
     row, answer = _forked_run(conn, Path(warm_dir) / f"{key}.sock", item, source, base, keep)
-    if answer is None:  # the warm process is gone: the run from SUMO's start
-        return run_host_item(item, source, base, keep, warm_cache)
+    if answer is None:  # the warm process is gone
+        return None
     if row is None:  # the run itself died (it would kill a worker the same way)
         return error_row(item, f"the run's process died ({answer[1]})",
                          time.perf_counter() - start)
@@ -148,7 +176,7 @@ def _forked_run(conn: socket.socket, address: Path, item: Item, source: str, bas
         except OSError:
             answer = None
         if answer is None:
-            _connections.pop(address, None)
+            _connections.pop((threading.get_ident(), address), None)
             conn.close()
         row = pickle.loads(path.read_bytes()) if path.exists() else None
         return row, answer
@@ -159,8 +187,9 @@ def _connection(folder: Path, key: str, item: Item, source: str,
     """This worker's connection to the key's warm process, which it starts if no worker has;
     None where it cannot be had."""
     address = folder / f"{key}.sock"
-    if address in _connections:
-        return _connections[address]
+    own = (threading.get_ident(), address)
+    if own in _connections:
+        return _connections[own]
     folder.mkdir(parents=True, exist_ok=True)
     failed = folder / f"{key}.failed"
     conn = _connect(address)
@@ -172,7 +201,7 @@ def _connection(folder: Path, key: str, item: Item, source: str,
                 _start(folder, key, item, source, base)
                 conn = _connect(address)
     if conn is not None:
-        _connections[address] = conn
+        _connections[own] = conn
     return conn
 
 
@@ -254,6 +283,13 @@ def _key(item: Item, source: str, base: str) -> str | None:
         return None
 
 
+def in_flight(workers: int) -> int:
+    """How many forked runs a batch on ``workers`` cores keeps going at once: one more than
+    the cores, so that a key's warm-up (one process, seconds long) never leaves a core idle
+    while the other runs wait for it."""
+    return workers + 1
+
+
 def affinity(item: Item) -> str:
     """What orders a batch's SUMO runs so that runs of one key of traffic come together (the
     SUMO section, the impacts' vehicles and times): a key's warm process then serves its runs
@@ -308,16 +344,25 @@ def _exit_after(work) -> None:
 
 
 def _zygote_loop(folder: Path) -> None:
-    import postcrash.sumo.run  # noqa: F401  (here once, not in every warm process or run)
+    # Here once, not in every warm process or run (pyarrow.compute: a run's outputs).
+    import pyarrow.compute  # noqa: F401
+
+    import postcrash.sumo.run  # noqa: F401
 
     if not folder.is_dir():  # the batch ended meanwhile
         return
+    loaded: set[str] = set()
+    try:  # the batch's controllers (prestart), before the first warm process
+        datas, base = pickle.loads((folder / "preload.pickle").read_bytes())
+        for data in datas:
+            _preload(data, base, loaded)
+    except FileNotFoundError:
+        pass  # a zygote a Dask worker started: each key's first run loads its own
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     part = folder / ".zygote.sock"
     listener.bind(str(part))
     listener.listen(64)
     os.replace(part, folder / "zygote.sock")
-    loaded: set[str] = set()
     children: dict[int, str] = {}
     idle_since = time.monotonic()
     try:
@@ -462,18 +507,27 @@ def _loop(listener: socket.socket, warm: forked.Warm, loaded: set[str]) -> None:
             return
 
 
+def _preload_models(data: dict) -> list[dict]:
+    """The model-backend runs that load a run's numba kernels: 50 ms of the same vehicle,
+    model and controller, for the run's control and its contacts' (DESIGN §3.9)."""
+    contacts = (data.get("contacts") or {}).get("control")
+    return [{"name": "preload", "backend": "model", "duration": 0.05,
+             "substep": data.get("substep", 0.001), "log_interval": 0.01,
+             "vehicle": data.get("vehicle") or {}, "model": data.get("model") or {},
+             "control": control or {}, "collision": {"vx0": 30.0, "vy0": 2.0, "wz0": 0.5}}
+            for control in (data.get("control"), contacts)]
+
+
+def _preload_key(models: list[dict]) -> str:
+    return repr([sorted((k, repr(v)) for k, v in model.items()) for model in models])
+
+
 def _preload(data: dict, base: str, loaded: set[str]) -> None:
     """The numba kernels a run's controllers call, loaded here once (from numba's cache, or
-    compiled) so that its children need not: a 50 ms model-backend run of the same vehicle,
-    model and controller, for the run's control and its contacts' (DESIGN §3.9). The numbers
-    are the same whoever compiles them (integrate.kernel); a failure here costs only time."""
-    contacts = (data.get("contacts") or {}).get("control")
-    for control in (data.get("control"), contacts):
-        model = {"name": "preload", "backend": "model", "duration": 0.05,
-                 "substep": data.get("substep", 0.001), "log_interval": 0.01,
-                 "vehicle": data.get("vehicle") or {}, "model": data.get("model") or {},
-                 "control": control or {}, "collision": {"vx0": 30.0, "vy0": 2.0, "wz0": 0.5}}
-        key = repr(sorted((k, repr(v)) for k, v in model.items()))
+    compiled) so that its children need not (``_preload_models``). The numbers are the same
+    whoever compiles them (integrate.kernel); a failure here costs only time."""
+    for model in _preload_models(data):
+        key = _preload_key([model])
         if key in loaded:
             continue
         loaded.add(key)
