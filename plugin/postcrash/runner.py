@@ -82,16 +82,17 @@ def model_takeover(scenario: Scenario) -> Takeover:
 def run_scenario(scenario: Scenario, folder: Path | None = None,
                  source: str = "scenario", progress=None,
                  warm_cache: Path | None = None, plot: bool = True,
-                 near_outputs: bool = False) -> RunResult:
+                 near_outputs: bool = False, whole: bool = True) -> RunResult:
     """Run a scenario. Host backends write their own outputs into ``folder`` as they run;
     ``source`` names the scenario file in error messages; ``progress(t, duration, left_s)``
     hears from a long model run; a SUMO run with ``warm_cache`` starts from the saved state of
     its traffic at the impact, made once in that folder (sumo/warmup.py); ``plot`` false: no
     ``run.png`` (a batch run whose folder is not kept); ``near_outputs``: SUMO's FCD only
     within ``sumo.outputs_radius_m`` of the vehicles postcrash drives, from the impact on (a
-    batch run)."""
+    batch run); ``whole`` false: SUMO stops where nothing of the results can change, not at
+    its end (a batch run whose folder is not kept: sumo.run.settled)."""
     if scenario.backend == "sumo":
-        return _run_sumo(scenario, folder, source, warm_cache, plot, near_outputs)
+        return _run_sumo(scenario, folder, source, warm_cache, plot, near_outputs, whole)
     if scenario.backend == "highway":
         return _run_highway(scenario, source)
     takeover = model_takeover(scenario)
@@ -144,10 +145,10 @@ def _advance(takeover: Takeover, scenario: Scenario, progress) -> None:
 
 def _run_sumo(scenario: Scenario, folder: Path, source: str,
               warm_cache: Path | None = None, plot: bool = True,
-              near_outputs: bool = False) -> RunResult:
+              near_outputs: bool = False, whole: bool = True) -> RunResult:
     from postcrash.sumo.run import run_sumo
 
-    recoveries = run_sumo(scenario, folder, source, warm_cache, near_outputs)
+    recoveries = run_sumo(scenario, folder, source, warm_cache, near_outputs, whole)
     if not recoveries:
         return RunResult(scenario, {"status": STATUS_NO_IMPACT, "events": []}, None)
     events = [r.metrics() for r in recoveries]

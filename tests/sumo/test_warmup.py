@@ -223,3 +223,40 @@ def test_a_batch_killed_before_its_end_leaves_nothing_behind(tmp_path, monkeypat
     assert not folder.exists()
     assert all(_state(pid) in ("Z", None) for pid in pids)  # ended (a zombie: ended)
 
+
+def test_a_batch_run_not_kept_stops_where_its_results_are_final(tmp_path, monkeypatch):
+    """A batch run whose folder is not kept (``whole=False``) stops SUMO once nothing of its
+    results can change (sumo.run.settled: no recovery listening, no SSM device left), here
+    seconds before SUMO's end; its metrics and impact records are those of the run stepped to
+    the end."""
+    import json
+
+    import postcrash.sumo.run as sumo_run
+    from postcrash.batch.experiment import load_experiment
+    from postcrash.runner import run_scenario
+    from postcrash.scenario import validate
+
+    path = bench.cut_experiment(tmp_path, 40, "cold", keep=False)
+    experiment = load_experiment(path)
+    item = next(experiment.item(r) for r in experiment.plan() if r.run_id == "16-000005")
+    scenario = validate(item[2], str(path), base=experiment.base_path.parent)
+    stopped = []
+    original = sumo_run.settled
+
+    def settled(sim, recoveries, watched):
+        if original(sim, recoveries, watched):
+            stopped.append(sim.simulation.getTime())
+            return True
+        return False
+
+    monkeypatch.setattr(sumo_run, "settled", settled)
+    results = {}
+    for whole in (True, False):
+        folder = tmp_path / f"whole_{whole}"
+        folder.mkdir()
+        result = run_scenario(scenario, folder, str(path), plot=False, near_outputs=True,
+                              whole=whole)
+        results[whole] = (json.dumps(result.metrics, sort_keys=True),
+                          json.dumps(result.collisions, sort_keys=True))
+    assert results[True] == results[False]
+    assert len(stopped) == 1 and stopped[0] < scenario.sumo.end_s - 1.0, stopped

@@ -101,7 +101,8 @@ def run_host_item(item: Item, source: str, base: str, keep: str | None,
             else:
                 with tempfile.TemporaryDirectory(prefix="postcrash-run-") as tmp:
                     result = run_scenario(scenario, Path(tmp), f"{source} run {run_id}",
-                                          warm_cache=cache, plot=False, near_outputs=True)
+                                          warm_cache=cache, plot=False, near_outputs=True,
+                                          whole=False)
         row = {**values, "index": index, "run_id": run_id, **_scalars(result.metrics),
                **_collisions(result), **clock.columns(scenario.backend == "sumo"),
                "error": None}

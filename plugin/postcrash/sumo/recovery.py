@@ -270,6 +270,12 @@ class Recovery(StepListener):
         record[WRECK_IN_SIGHT] = None
         self.scene.impact(record, label, kind="primary")
 
+    @property
+    def listening(self) -> bool:
+        """Among the simulation's listeners still: before its impact, while it drives or
+        holds a vehicle."""
+        return self._listening
+
     def close(self) -> None:
         """At the end of the simulation, before SUMO closes: the lane the vehicle ends in, and
         out of the simulation's listeners."""

@@ -18,12 +18,15 @@ from postcrash.sumo.window import check_windows, end_named, step_on
 
 
 def run_sumo(scenario: Scenario, folder: Path, source: str,
-             warm_cache: Path | None = None, near: bool = False) -> list[Recovery]:
+             warm_cache: Path | None = None, near: bool = False,
+             whole: bool = True) -> list[Recovery]:
     """Run the whole simulation, writing SUMO's outputs into ``folder``; the recoveries that
     started, in the order of their impacts. With ``warm_cache`` (and ``sumo.warmup``) the run
     starts from the saved state of its traffic at its earliest impact (warmup.py): SUMO's
     outputs then start there. ``near`` (a batch run): the FCD of only the vehicles around
-    those postcrash drives, from the impact on (host.command)."""
+    those postcrash drives, from the impact on (host.command). ``whole`` false (a batch run
+    whose folder is not kept): SUMO stops once nothing of the run's results can change
+    (``settled``), not at its end."""
     events = sorted(scenario.collisions(), key=lambda e: e.time)
     check_windows(scenario, scenario.sumo.end_s, scenario.sumo.step, end_named(scenario), source)
     # A vehicle struck at a contact later is in the FCD while it is within the radius of one
@@ -55,7 +58,8 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
         for recovery in recoveries:
             sim.addStepListener(recovery)
         if warm is None or not warm.ended:
-            step_on(sim, scenario, clock)
+            step_on(sim, scenario, clock,
+                    done=None if whole else lambda: settled(sim, recoveries, watched))
     finally:
         for recovery in recoveries:
             recovery.close()
@@ -74,6 +78,18 @@ def run_sumo(scenario: Scenario, folder: Path, source: str,
         recovery.min_ttc_s = ssm_min_ttc(folder / "ssm.xml", recovery.vehicle, recovery.time,
                                          recovery.end_time)
     return recoveries
+
+
+def settled(sim, recoveries: list[Recovery], watched: list[str]) -> bool:
+    """Nothing of a run's results can change from here on: every recovery has had its
+    impact and left the simulation's listeners (no vehicle driven or held as a wreck), and
+    no vehicle with an SSM device (``watched``) is in the simulation any more, so its SSM
+    output is closed too. The steps after it change only SUMO's FCD, collisions.xml and
+    log."""
+    if any(r.listening for r in recoveries):
+        return False
+    present = set(sim.vehicle.getIDList())
+    return not any(vid in present for vid in watched)
 
 
 def _drop_blockers(path: Path) -> None:

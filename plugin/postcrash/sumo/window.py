@@ -72,11 +72,12 @@ def step_label(sim, dt: float) -> float:
 
 
 def step_on(sim, scenario: Scenario, clock, until: float | None = None,
-            each=None) -> bool:
+            each=None, done=None) -> bool:
     """Step SUMO as ``postcrash run`` does, to SUMO's own end (its end time, or when its
-    routes are done: True) or, with ``until``, to the step starting at that time (False).
-    ``each()`` is called after every step. With ``clock`` (a ``costs.Costs``), SUMO's steps
-    are timed (the step listeners, called inside ``simulationStep``, time themselves)."""
+    routes are done: True) or, with ``until``, to the step starting at that time, or until
+    ``done()`` is true after a step (False). ``each()`` is called after every step. With
+    ``clock`` (a ``costs.Costs``), SUMO's steps are timed (the step listeners, called inside
+    ``simulationStep``, time themselves)."""
     dt, end = scenario.sumo.step, scenario.sumo.end_s
     while True:
         if until is not None and sim.simulation.getTime() >= until - 0.5 * dt:
@@ -89,6 +90,8 @@ def step_on(sim, scenario: Scenario, clock, until: float | None = None,
             clock.sumo_s += time.perf_counter() - start - (clock.listeners_s - listeners)
         if each is not None:
             each()
+        if done is not None and done():
+            return False
         label = sim.simulation.getTime() - dt
         if end is not None and label + dt >= end - 0.5 * dt:
             return True
