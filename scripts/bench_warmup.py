@@ -10,8 +10,12 @@ With ``--before REV`` the same cut runs first on a worktree of that commit (its 
 ``sumo.warmup`` key: what the batch cost before), and every mode's runs per second is given
 against it too.
 
+With ``--repeat N`` every mode (and the commit before) runs N times, interleaved, so that a
+shared machine's drift falls on all of them alike; their medians are compared, and each
+repetition's ratio is printed too.
+
 Run:  python scripts/bench_warmup.py [--runs 40] [--workers 2] [--modes cold,fork,state]
-          [--keep] [--compare] [--before 75ac05c]
+          [--keep] [--compare] [--before 75ac05c] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import argparse
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -156,36 +161,47 @@ def main() -> None:
     parser.add_argument("--compare", action="store_true")
     parser.add_argument("-o", type=Path, default=None, help="folder (default: a temporary one)")
     parser.add_argument("--before", metavar="REV", help="the same batch on this commit first")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="interleaved repetitions of every mode; medians are compared")
     args = parser.parse_args()
     folder = args.o or Path(tempfile.mkdtemp(prefix="bench-warmup-"))
     folder.mkdir(parents=True, exist_ok=True)
     modes = args.modes.split(",")
-    figures = {}
-    if args.before:
-        path = cut_experiment(folder, args.runs, None, args.keep, name="before")
-        wall = timed_at(args.before, path, folder / "before", args.workers)
-        n = _rows(folder / "before")
-        figures["before"] = (wall, n)
-        print(f"before ({args.before}): {n} runs in {wall:.1f} s on {args.workers} workers, "
-              f"{n / wall:.3f} runs/s", flush=True)
-    for mode in modes:
-        path = cut_experiment(folder, args.runs, mode, args.keep)
-        wall, _ = timed(path, folder / mode, args.workers)
-        n = _rows(folder / mode)
-        figures[mode] = (wall, n)
-        print(f"{mode}: {n} runs in {wall:.1f} s on {args.workers} workers, "
-              f"{n / wall:.3f} runs/s", flush=True)
-    cold_s, n_cold = figures[modes[0]]
+    names = (["before"] if args.before else []) + modes
+    walls: dict[str, list[float]] = {name: [] for name in names}
+    counts: dict[str, int] = {}
+    for rep in range(args.repeat):  # interleaved: the machine's drift falls on every mode
+        suffix = "" if rep == 0 else f"_{rep}"
+        for name in names:
+            target = folder / f"{name}{suffix}"
+            if name == "before":
+                path = cut_experiment(folder, args.runs, None, args.keep, name="before")
+                wall = timed_at(args.before, path, target, args.workers)
+            else:
+                path = cut_experiment(folder, args.runs, name, args.keep)
+                wall, _ = timed(path, target, args.workers)
+            counts[name] = _rows(target)
+            walls[name].append(wall)
+            label = f"before ({args.before})" if name == "before" else name
+            print(f"{label}: {counts[name]} runs in {wall:.1f} s on {args.workers} workers, "
+                  f"{counts[name] / wall:.3f} runs/s", flush=True)
+    wall = {name: statistics.median(w) for name, w in walls.items()}
+    if args.repeat > 1:
+        print(f"medians of {args.repeat} interleaved repetitions:")
+        for name in names:
+            print(f"  {name}: {wall[name]:.1f} s, {counts[name] / wall[name]:.3f} runs/s "
+                  f"({', '.join(f'{w:.1f}' for w in walls[name])})")
+    rate = {name: counts[name] / wall[name] for name in names}
     for mode in modes[1:]:
-        wall, n = figures[mode]
-        print(f"{mode} / {modes[0]} runs per second: {(n / wall) / (n_cold / cold_s):.2f}x")
+        print(f"{mode} / {modes[0]} runs per second: {rate[mode] / rate[modes[0]]:.2f}x")
         if args.compare:
             print(mode, json.dumps(compare(folder / modes[0], folder / mode), indent=1))
     if args.before:
-        b_wall, b_n = figures["before"]
         for mode in modes:
-            wall, n = figures[mode]
-            print(f"{mode} / before runs per second: {(n / wall) / (b_n / b_wall):.2f}x")
+            each = [f"{(counts[mode] / m) / (counts['before'] / b):.2f}x"
+                    for b, m in zip(walls["before"], walls[mode], strict=True)]
+            print(f"{mode} / before runs per second: {rate[mode] / rate['before']:.2f}x"
+                  + (f" (each repetition: {', '.join(each)})" if args.repeat > 1 else ""))
     print(f"folder: {folder}")
 
 
