@@ -151,6 +151,20 @@ def test_a_period_handed_over_is_the_feedback_laws_own_bit_for_bit(tmp_path):
     data["control"] = {"kind": "feedback"}
     feedback = _run(data, tmp_path / "feedback")
     handed = _run(_side(mpc={"base_below_mps": 1000.0}), tmp_path / "handed")
-    assert handed.metrics["mpc_handed"] == handed.metrics["mpc_updates"] == 60
+    m = handed.metrics
+    assert m["mpc_handed"] + m["mpc_terminal"] == m["mpc_updates"] == 60
     for name, column in feedback.trajectory.items():
         assert np.array_equal(column, handed.trajectory[name]), name
+
+
+def test_inside_the_terminal_band_the_law_drives_unplanned(tmp_path):
+    """Back within the band around the path (``terminal_lateral_m``, dual-mode MPC) the
+    feedback law drives and nothing is planned: on the side impact some updates are such,
+    none without the band, and the peak, reached before the car is back, is the same."""
+    band = _run(_side(8.0), tmp_path / "band").metrics
+    everywhere = _run(_side(8.0, mpc={"terminal_lateral_m": 0.0}),
+                      tmp_path / "everywhere").metrics
+    assert band["mpc_terminal"] > 0 and everywhere["mpc_terminal"] == 0
+    assert band["mpc_updates"] == everywhere["mpc_updates"]
+    assert band["peak_lateral_deviation_m"] == everywhere["peak_lateral_deviation_m"]
+    assert band["status"] == everywhere["status"]

@@ -60,7 +60,8 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "outcome": pa.string(),
     "collisions_json": pa.string(),  # the run's collisions.parquet rows, as a JSON list
     # A model-predictive controller's updates (DESIGN §3.12): the planning's and a QP's wall
-    # time (ms), the updates, and those that kept the last plan's input.
+    # time (ms), the updates, those that kept the last plan's input, handed the period to the
+    # feedback law or were inside the terminal band.
     "mpc_solve_ms_p50": pa.float64(),
     "mpc_solve_ms_p99": pa.float64(),
     "mpc_qp_ms_p50": pa.float64(),
@@ -68,6 +69,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "mpc_updates": pa.int64(),
     "mpc_fallbacks": pa.int64(),
     "mpc_handed": pa.int64(),
+    "mpc_terminal": pa.int64(),
     "status": pa.string(),
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),

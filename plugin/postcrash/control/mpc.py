@@ -82,6 +82,10 @@ class MpcSpec:
     guide: str = "none"  # "feedback" | "first" | "none": a plan to start from (its docs)
     base_below_mps: float = 0.0  # m/s: slower (the CG's speed), the feedback law drives
     tail_s: float = 2.5  # s: the law's drive after a plan's horizon, in judging the plan
+    # The terminal band around the path, inside which the feedback law drives (0 m: none).
+    terminal_lateral_m: float = 0.0  # m
+    terminal_heading_deg: float = 2.0  # deg
+    terminal_yaw_rate_rad_s: float = 0.05  # rad/s, off the path's own turning
 
 
 @lru_cache(maxsize=16)
@@ -263,6 +267,7 @@ class Planner:
         self.peak = 0.0  # the largest |e_y| measured at an update so far
         self.fallbacks = 0
         self.handed = 0  # updates that handed their period over to the feedback law
+        self.terminal = 0  # updates inside the terminal band: the law drove, unplanned
         self.solve_s: list[float] = []  # each update's planning: rollouts, linearisations, QPs
         self.qp_s: list[float] = []  # each QP's solve
 
@@ -309,16 +314,22 @@ class Planner:
         x0 = np.array([e_y[0], wrap_angle(e_psi[0]), vx, vy, wz, steer])
         self.peak = max(self.peak, abs(float(e_y[0])))
         start = time.perf_counter()
-        if (self.guide is not None and self.spec.guide == "feedback"
-                and math.hypot(vx, vy) < self.spec.base_below_mps):
-            # Slow, the horizon sees no way back that does not first move off the path: the
-            # plan would stop the car where it is, across the road. The law drives on.
-            self.plan = None if self.plan is None else Plan(t, self._shifted(t))
-            self.handed += 1
-            self.solve_s.append(time.perf_counter() - start)
-            return True
-        u = self._shifted(t)
         kappa = self._curvature(float(station[0]), None)
+        if self.guide is not None and self.spec.guide == "feedback":
+            if self._terminal(x0, float(kappa[0])):
+                # Back on its path (dual-mode MPC): the law, which holds the car there, drives;
+                # an update that plans is timed, not this one.
+                self.plan = None if self.plan is None else Plan(t, self._shifted(t))
+                self.terminal += 1
+                return True
+            if math.hypot(vx, vy) < self.spec.base_below_mps:
+                # Slow, the horizon sees no way back that does not first move off the path:
+                # the plan would stop the car where it is, across the road. The law drives on.
+                self.plan = None if self.plan is None else Plan(t, self._shifted(t))
+                self.handed += 1
+                self.solve_s.append(time.perf_counter() - start)
+                return True
+        u = self._shifted(t)
         solved = False
         cost = self._cost(self._rolled(x0, u, kappa)[0], u)
         guided = None
@@ -382,6 +393,18 @@ class Planner:
         if self.brakes:
             cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (KN * float(b) for b in first[1:5])
         return False
+
+    def _terminal(self, x0: np.ndarray, kappa: float) -> bool:
+        """Whether the state is inside the terminal band around the path (``MpcSpec``): its
+        e_y, e_ψ and its yaw rate off the path's turning at its speed along the path."""
+        s = self.spec
+        if s.terminal_lateral_m <= 0.0:
+            return False
+        e_y, e_psi, vx, vy, wz = (float(v) for v in x0[:5])
+        along = (vx * math.cos(e_psi) - vy * math.sin(e_psi)) / (1.0 - kappa * e_y)
+        return (abs(e_y) <= s.terminal_lateral_m
+                and abs(e_psi) <= math.radians(s.terminal_heading_deg)
+                and abs(wz - kappa * along) <= s.terminal_yaw_rate_rad_s)
 
     def _cost(self, xs: np.ndarray, u: np.ndarray) -> float:
         """The QP's cost of a plan on the nonlinear rollout xs: the peak |e_y| (the past's
@@ -500,25 +523,26 @@ class Planner:
     # A run's record ------------------------------------------------------------------------
 
     def save(self) -> tuple:
-        return (self.plan, self.peak, self.fallbacks, self.handed, len(self.solve_s),
-                len(self.qp_s))
+        return (self.plan, self.peak, self.fallbacks, self.handed, self.terminal,
+                len(self.solve_s), len(self.qp_s))
 
     def restore(self, saved: tuple) -> None:
-        self.plan, self.peak, self.fallbacks, self.handed, solves, qps = saved
+        self.plan, self.peak, self.fallbacks, self.handed, self.terminal, solves, qps = saved
         del self.solve_s[solves:]
         del self.qp_s[qps:]
 
     def metrics(self) -> dict[str, object]:
         """``mpc_solve_ms_p50``, ``mpc_solve_ms_p99`` (an update's planning, wall time: not
-        the same on two machines), ``mpc_qp_ms_p50``/``p99`` (a QP's solve), ``mpc_updates``
-        and ``mpc_fallbacks``."""
+        the same on two machines; the updates inside the terminal band plan nothing and are
+        not among them), ``mpc_qp_ms_p50``/``p99`` (a QP's solve), ``mpc_updates`` (all),
+        ``mpc_terminal``, ``mpc_handed`` and ``mpc_fallbacks``."""
         def ms(values: list[float], q: float) -> float:
             return float(np.percentile(1e3 * np.array(values), q)) if values else 0.0
 
         return {"mpc_solve_ms_p50": ms(self.solve_s, 50), "mpc_solve_ms_p99": ms(self.solve_s, 99),
                 "mpc_qp_ms_p50": ms(self.qp_s, 50), "mpc_qp_ms_p99": ms(self.qp_s, 99),
-                "mpc_updates": len(self.solve_s), "mpc_fallbacks": self.fallbacks,
-                "mpc_handed": self.handed}
+                "mpc_updates": len(self.solve_s) + self.terminal, "mpc_terminal": self.terminal,
+                "mpc_fallbacks": self.fallbacks, "mpc_handed": self.handed}
 
 
 @lru_cache(maxsize=8)

@@ -57,6 +57,18 @@ class MpcSection(Section):
         2.5, description=(
             "[s] With `guide = \"feedback\"`: how long the feedback law drives after a "
             "plan's horizon in the prediction that judges the plan against the law."))
+    terminal_lateral_m: NonNegative = Field(
+        0.5, description=(
+            "[m] With `guide = \"feedback\"`: inside the band |e_y| ≤ this, |e_ψ| ≤ "
+            "`terminal_heading_deg` and |wz| ≤ `terminal_yaw_rate_rad_s` around the path (the "
+            "recovery band of `[metrics]`' defaults) the feedback law drives, unplanned "
+            "(dual-mode MPC); 0: it plans everywhere."))
+    terminal_heading_deg: NonNegative = Field(
+        2.0, description="[deg] The terminal band's |e_ψ| (`terminal_lateral_m`).")
+    terminal_yaw_rate_rad_s: NonNegative = Field(
+        0.05, description=(
+            "[rad/s] The terminal band's |wz| off the path's own turning "
+            "(`terminal_lateral_m`)."))
     guide: Literal["feedback", "first", "none"] = Field(
         "feedback", description=(
             "The plan an update may start from besides the last one, shifted: `feedback`, at "
