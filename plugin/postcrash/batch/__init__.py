@@ -51,22 +51,25 @@ def run_batch(path: Path, target: Path, workers: int = 1, dask: str | None = Non
     from postcrash.batch import warm
 
     plan = experiment.plan()
-    warm_dir = None
+    warm_dir, items = None, None
     if experiment.base.backend == "sumo":  # runs of one traffic together (batch/warm.py)
         warm_dir = warm.new_dir()
+        items = {r.run_id: experiment.item(r) for r in plan}
         if dask in (None, "local"):  # the runs fork on this machine: its zygote starts now
-            warm.prestart(warm_dir, [experiment.item(r) for r in plan],
-                          str(experiment.base_path.parent))
+            warm.prestart(warm_dir, list(items.values()), str(experiment.base_path.parent))
     try:
         return _run(experiment, plan, path, target, workers, dask, resume, overwrite,
-                    warm_dir)
+                    warm_dir, items)
     finally:
         if warm_dir is not None:
             warm.end_all(warm_dir)
 
 
 def _run(experiment, plan, path: Path, target: Path, workers: int, dask: str | None,
-         resume: bool, overwrite: bool, warm_dir: str | None) -> dict:
+         resume: bool, overwrite: bool, warm_dir: str | None,
+         sumo_items: dict | None) -> dict:
+    """The batch after its start (``run_batch``); ``sumo_items``: a SUMO batch's work items by
+    run id, drawn once for the zygote's start."""
     from postcrash.batch import execute, warm
     from postcrash.batch.figures import figures
     from postcrash.batch.oracle import add_oracle
@@ -112,7 +115,7 @@ def _run(experiment, plan, path: Path, target: Path, workers: int, dask: str | N
                                 execute.work(False, str(path), base, None, None), on_rows,
                                 workers)
     else:
-        items = [experiment.item(r) for r in todo]
+        items = [sumo_items[r.run_id] if sumo_items else experiment.item(r) for r in todo]
         if warm_dir is not None:
             items = warm.in_turn(items, warm.in_flight(workers) if dask is None else workers)
         tasks = execute.tasks_for(items, size)

@@ -49,7 +49,7 @@ from postcrash.optimal_model import (
     body_rates,
     frenet_rates,
 )
-from postcrash.path import ReferencePath, wrap_angle
+from postcrash.path import ReferencePath, frenet_speed, wrap_angle
 from postcrash.vehicle import VehicleParams
 
 KN = 1000.0  # the QP's forces in kN
@@ -316,18 +316,18 @@ class Planner:
         start = time.perf_counter()
         kappa = self._curvature(float(station[0]), None)
         if self.guide is not None and self.spec.guide == "feedback":
-            if self._terminal(x0, float(kappa[0])):
-                # Back on its path (dual-mode MPC): the law, which holds the car there, drives;
-                # an update that plans is timed, not this one.
+            # Back on its path (dual-mode MPC), the law, which holds the car there, drives:
+            # an update that plans is timed, not this one. Slow, the horizon sees no way back
+            # that does not first move off the path: the plan would stop the car where it
+            # is, across the road. The law drives on.
+            terminal = self._terminal(x0, float(kappa[0]))
+            if terminal or math.hypot(vx, vy) < self.spec.base_below_mps:
                 self.plan = None if self.plan is None else Plan(t, self._shifted(t))
-                self.terminal += 1
-                return True
-            if math.hypot(vx, vy) < self.spec.base_below_mps:
-                # Slow, the horizon sees no way back that does not first move off the path:
-                # the plan would stop the car where it is, across the road. The law drives on.
-                self.plan = None if self.plan is None else Plan(t, self._shifted(t))
-                self.handed += 1
-                self.solve_s.append(time.perf_counter() - start)
+                if terminal:
+                    self.terminal += 1
+                else:
+                    self.handed += 1
+                    self.solve_s.append(time.perf_counter() - start)
                 return True
         u = self._shifted(t)
         solved = False
@@ -401,7 +401,7 @@ class Planner:
         if s.terminal_lateral_m <= 0.0:
             return False
         e_y, e_psi, vx, vy, wz = (float(v) for v in x0[:5])
-        along = (vx * math.cos(e_psi) - vy * math.sin(e_psi)) / (1.0 - kappa * e_y)
+        along = float(frenet_speed(kappa, e_y, e_psi, vx, vy))
         return (abs(e_y) <= s.terminal_lateral_m
                 and abs(e_psi) <= math.radians(s.terminal_heading_deg)
                 and abs(wz - kappa * along) <= s.terminal_yaw_rate_rad_s)
