@@ -168,3 +168,20 @@ def test_inside_the_terminal_band_the_law_drives_unplanned(tmp_path):
     assert band["mpc_updates"] == everywhere["mpc_updates"]
     assert band["peak_lateral_deviation_m"] == everywhere["peak_lateral_deviation_m"]
     assert band["status"] == everywhere["status"]
+
+
+def test_vehicles_of_other_frictions_share_the_planners_functions(tmp_path):
+    """The rollout and its linearisation take the vehicle's parameters as an input: building
+    them takes seconds, so an experiment that varies the friction builds them once, and the
+    friction still counts."""
+    from postcrash.control import mpc
+
+    dry = _side(1.0)
+    dry["vehicle"]["friction"] = 0.95
+    first = _run(dry, tmp_path / "dry").metrics
+    built = mpc._nominal.cache_info().misses
+    wet = _side(1.0)
+    wet["vehicle"]["friction"] = 0.8
+    second = _run(wet, tmp_path / "wet").metrics
+    assert mpc._nominal.cache_info().misses == built
+    assert second["peak_lateral_deviation_m"] != first["peak_lateral_deviation_m"]

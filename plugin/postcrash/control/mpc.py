@@ -50,7 +50,7 @@ from postcrash.optimal_model import (
     frenet_rates,
 )
 from postcrash.path import ReferencePath, frenet_speed, wrap_angle
-from postcrash.vehicle import VehicleParams
+from postcrash.vehicle import TRACK, VehicleParams
 
 KN = 1000.0  # the QP's forces in kN
 EY, EPSI, VX, VY, WZ, DELTA = range(6)
@@ -89,10 +89,10 @@ class MpcSpec:
 
 
 @lru_cache(maxsize=16)
-def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool, dt: float,
+def _nominal(model: str, tyres: str, n_params: int, brakes: bool, dt: float,
              n: int) -> ca.Function:
     """The rollout of n intervals and its linearisation, one function: (x_0, U (n_u × n),
-    κ (1 × n)) → (x_1 … x_n (6 × n), A_0 … A_n−1 (6 × 6n), B_0 … B_n−1 (6 × n_u·n), each
+    κ (1 × n), the vehicle's parameters (``VehicleParams.as_array``)) → (x_1 … x_n (6 × n), A_0 … A_n−1 (6 × 6n), B_0 … B_n−1 (6 × n_u·n), each
     interval's advance along the path (1 × n)); an interval RK4_STEPS RK4 steps of the
     single-track model on the path's frame, its curvature held, A_k and B_k those of
     JACOBIAN_RK4_STEPS steps from x_k. With it the rollout alone (the states and the
@@ -100,12 +100,16 @@ def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool
     x, kappa = ca.SX.sym("x", N_X), ca.SX.sym("kappa")
     n_u = 6 if brakes else 2
     u = ca.SX.sym("u", n_u)
+    # The vehicle's parameters are an input, not constants: one function serves every
+    # vehicle, friction and track (building one takes seconds; an experiment may vary them).
+    p = ca.SX.sym("p", n_params)
+    params = [p[i] for i in range(n_params)]
 
     def rhs(x):
         e_y, e_psi, vx, vy, wz, d = (x[i] for i in range(N_X))
         b = [KN * u[1 + i] for i in range(4)] if brakes else None
         dvx, dvy, dwz = body_rates(model, tyres, vx, vy, wz, d, KN * u[n_u - 1], params, b,
-                                   track_m, SMOOTH_MPS, fade=False)
+                                   params[TRACK], SMOOTH_MPS, fade=False)
         s_dot, dey, depsi = frenet_rates(vx, vy, wz, e_y, e_psi, kappa)
         return ca.vertcat(dey, depsi, dvx, dvy, dwz, u[0]), s_dot
 
@@ -122,25 +126,26 @@ def _nominal(model: str, tyres: str, params: tuple, track_m: float, brakes: bool
         return xk, s
 
     xk, s = rk4(RK4_STEPS)
-    move = ca.Function("move", [x, u, kappa], [xk, s])
+    move = ca.Function("move", [x, u, kappa, p], [xk, s])
     xj, _ = rk4(JACOBIAN_RK4_STEPS)
-    slope = ca.Function("slope", [x, u, kappa], [ca.jacobian(xj, x), ca.jacobian(xj, u)])
+    slope = ca.Function("slope", [x, u, kappa, p], [ca.jacobian(xj, x), ca.jacobian(xj, u)])
     x0, us, ks = ca.MX.sym("x0", N_X), ca.MX.sym("u", n_u, n), ca.MX.sym("kappa", 1, n)
+    pm = ca.MX.sym("p", n_params)
     states, a_st, b_in, ds = [], [], [], []
     xi = x0
     for k in range(n):  # unrolled: one function of the whole horizon
-        a, b = slope(xi, us[:, k], ks[0, k])
-        xi, d = move(xi, us[:, k], ks[0, k])
+        a, b = slope(xi, us[:, k], ks[0, k], pm)
+        xi, d = move(xi, us[:, k], ks[0, k], pm)
         states.append(xi), a_st.append(a), b_in.append(b), ds.append(d)
-    nominal = _shared(ca.Function("nominal", [x0, us, ks],
+    nominal = _shared(ca.Function("nominal", [x0, us, ks, pm],
                                   [ca.horzcat(*states), ca.horzcat(*a_st), ca.horzcat(*b_in),
                                    ca.horzcat(*ds)]))
     states, ds = [], []
     xi = x0
     for k in range(n):
-        xi, d = move(xi, us[:, k], ks[0, k])
+        xi, d = move(xi, us[:, k], ks[0, k], pm)
         states.append(xi), ds.append(d)
-    return nominal, _shared(ca.Function("rollout", [x0, us, ks],
+    return nominal, _shared(ca.Function("rollout", [x0, us, ks, pm],
                                         [ca.horzcat(*states), ca.horzcat(*ds)]))
 
 
@@ -254,8 +259,9 @@ class Planner:
         self.n_u = 6 if self.brakes else 2
         self.vx_ref = vx_ref
         self.hold = hold_force_n / KN
-        self.nominal, self.rollout = _nominal(model, tyres, vehicle.as_tuple(), vehicle.track_m,
-                                self.brakes, self.dt, self.n)
+        self.params = vehicle.as_array()
+        self.nominal, self.rollout = _nominal(model, tyres, len(self.params), self.brakes,
+                                              self.dt, self.n)
         self.layout = _layout(self.n, self.n_u, self.brakes,
                               self.brakes and math.isfinite(limits.max_brake_n))
         self._bounds()
@@ -451,7 +457,7 @@ class Planner:
     def _linearised(self, x0, u, kappa):
         """(states x_0 … x_N, A_k, B_k, each interval's advance along the path) of inputs u
         from x0: the rollout and its linearisation, one call."""
-        xs, a_st, b_in, ds = self.nominal(x0, u.T, kappa.reshape(1, -1))
+        xs, a_st, b_in, ds = self.nominal(x0, u.T, kappa.reshape(1, -1), self.params)
         xs = np.vstack([x0, np.asarray(xs).T])
         a_blocks = np.asarray(a_st).reshape(N_X, self.n, N_X).transpose(1, 0, 2)
         b_blocks = np.asarray(b_in).reshape(N_X, self.n, self.n_u).transpose(1, 0, 2)
@@ -459,7 +465,7 @@ class Planner:
 
     def _rolled(self, x0, u, kappa):
         """(states x_0 … x_N, each interval's advance along the path) of inputs u from x0."""
-        xs, ds = self.rollout(x0, u.T, kappa.reshape(1, -1))
+        xs, ds = self.rollout(x0, u.T, kappa.reshape(1, -1), self.params)
         return np.vstack([x0, np.asarray(xs).T]), np.asarray(ds).ravel()
 
     def _solve(self, xs, u, a_blocks, b_blocks) -> np.ndarray | None:
