@@ -185,3 +185,22 @@ def test_vehicles_of_other_frictions_share_the_planners_functions(tmp_path):
     second = _run(wet, tmp_path / "wet").metrics
     assert mpc._nominal.cache_info().misses == built
     assert second["peak_lateral_deviation_m"] != first["peak_lateral_deviation_m"]
+
+
+def test_a_car_sliding_across_its_path_is_planned_for(tmp_path):
+    """The paper's impacts leave the car on its path and aligned with it, sliding across it:
+    inside the band by e_y, e_ψ and wz, but not by e_y'. So the band leaves the paper's Case 1
+    to the planner and its peak is the one without the band; a band blind to e_y' hands it
+    to the law and peaks higher."""
+    from postcrash.paper import paper_scenario
+
+    data = paper_scenario(1, "generalized", True).model_dump(mode="json", exclude_unset=True)
+
+    def peak(**mpc):
+        data["control"] = {"kind": "mpc", "mpc": mpc}
+        return _run(data, tmp_path / str(len(mpc))).metrics["peak_lateral_deviation_m"]
+
+    planned, everywhere = peak(), peak(terminal_lateral_m=0.0)
+    blind = peak(terminal_lateral_m=0.5, terminal_lateral_speed_mps=1000.0)
+    assert planned == everywhere
+    assert blind > planned + 0.05

@@ -86,14 +86,16 @@ class MpcSpec:
     terminal_lateral_m: float = 0.0  # m
     terminal_heading_deg: float = 2.0  # deg
     terminal_yaw_rate_rad_s: float = 0.05  # rad/s, off the path's own turning
+    terminal_lateral_speed_mps: float = 0.5  # m/s, |e_y'|: not sliding across the path
 
 
 @lru_cache(maxsize=16)
 def _nominal(model: str, tyres: str, n_params: int, brakes: bool, dt: float,
              n: int) -> ca.Function:
     """The rollout of n intervals and its linearisation, one function: (x_0, U (n_u × n),
-    κ (1 × n), the vehicle's parameters (``VehicleParams.as_array``)) → (x_1 … x_n (6 × n), A_0 … A_n−1 (6 × 6n), B_0 … B_n−1 (6 × n_u·n), each
-    interval's advance along the path (1 × n)); an interval RK4_STEPS RK4 steps of the
+    κ (1 × n), the vehicle's parameters (``VehicleParams.as_array``)) → (x_1 … x_n (6 × n),
+    A_0 … A_n−1 (6 × 6n), B_0 … B_n−1 (6 × n_u·n), each interval's advance along the path
+    (1 × n)); an interval RK4_STEPS RK4 steps of the
     single-track model on the path's frame, its curvature held, A_k and B_k those of
     JACOBIAN_RK4_STEPS steps from x_k. With it the rollout alone (the states and the
     advances), a fifth of its cost, for the line search."""
@@ -402,14 +404,18 @@ class Planner:
 
     def _terminal(self, x0: np.ndarray, kappa: float) -> bool:
         """Whether the state is inside the terminal band around the path (``MpcSpec``): its
-        e_y, e_ψ and its yaw rate off the path's turning at its speed along the path."""
+        e_y, e_ψ, its speed across the path e_y' and its yaw rate off the path's turning at
+        its speed along the path. On the path, aligned with it and not yawing, a car may
+        still slide across it (the paper's impacts): that is not the law's to hold."""
         s = self.spec
         if s.terminal_lateral_m <= 0.0:
             return False
         e_y, e_psi, vx, vy, wz = (float(v) for v in x0[:5])
         along = float(frenet_speed(kappa, e_y, e_psi, vx, vy))
+        across = vx * math.sin(e_psi) + vy * math.cos(e_psi)
         return (abs(e_y) <= s.terminal_lateral_m
                 and abs(e_psi) <= math.radians(s.terminal_heading_deg)
+                and abs(across) <= s.terminal_lateral_speed_mps
                 and abs(wz - kappa * along) <= s.terminal_yaw_rate_rad_s)
 
     def _cost(self, xs: np.ndarray, u: np.ndarray) -> float:

@@ -60,8 +60,8 @@ class MpcSection(Section):
     terminal_lateral_m: NonNegative = Field(
         0.5, description=(
             "[m] With `guide = \"feedback\"`: inside the band |e_y| ≤ this, |e_ψ| ≤ "
-            "`terminal_heading_deg` and |wz| ≤ `terminal_yaw_rate_rad_s` around the path (the "
-            "recovery band of `[metrics]`' defaults) the feedback law drives, unplanned "
+            "`terminal_heading_deg`, |e_y'| ≤ `terminal_lateral_speed_mps` and |wz| ≤ "
+            "`terminal_yaw_rate_rad_s` around the path the feedback law drives, unplanned "
             "(dual-mode MPC); 0: it plans everywhere."))
     terminal_heading_deg: NonNegative = Field(
         2.0, description="[deg] The terminal band's |e_ψ| (`terminal_lateral_m`).")
@@ -69,6 +69,10 @@ class MpcSection(Section):
         0.05, description=(
             "[rad/s] The terminal band's |wz| off the path's own turning "
             "(`terminal_lateral_m`)."))
+    terminal_lateral_speed_mps: NonNegative = Field(
+        0.5, description=(
+            "[m/s] The terminal band's speed across the path, |e_y'| "
+            "(`terminal_lateral_m`): a car on the path but sliding across it is planned for."))
     guide: Literal["feedback", "first", "none"] = Field(
         "feedback", description=(
             "The plan an update may start from besides the last one, shifted: `feedback`, at "
