@@ -4,10 +4,11 @@ import hashlib
 import os
 from pathlib import Path
 
-# Modules no compiled function imports: editing them leaves the kernels' cache valid.
+# Modules no compiled function imports (the MPC's planner is CasADi's and PIQP's): editing
+# them leaves the kernels' cache valid.
 _NOT_IN_KERNELS = {"sumo", "highway", "batch", "cli.py", "plots.py", "runner.py", "outputs.py",
                    "scenario", "stepping.py", "hosts.py", "paper.py", "__main__.py", "errors.py",
-                   "contacts.py", "impact.py"}
+                   "contacts.py", "impact.py", "control/mpc.py"}
 
 
 def _numba_cache_dir() -> None:
@@ -24,7 +25,8 @@ def _numba_cache_dir() -> None:
     digest = hashlib.sha256()
     package = Path(__file__).parent
     for source in sorted(package.rglob("*.py")):
-        if source.relative_to(package).parts[0] not in _NOT_IN_KERNELS:
+        relative = source.relative_to(package)
+        if relative.parts[0] not in _NOT_IN_KERNELS and relative.as_posix() not in _NOT_IN_KERNELS:
             digest.update(source.read_bytes())
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     os.environ["NUMBA_CACHE_DIR"] = str(home / "postcrash" / "numba" / digest.hexdigest()[:16])
