@@ -204,3 +204,16 @@ def test_a_car_sliding_across_its_path_is_planned_for(tmp_path):
     blind = peak(terminal_lateral_m=0.5, terminal_lateral_speed_mps=1000.0)
     assert planned == everywhere
     assert blind > planned + 0.05
+
+
+def test_a_diverged_rollout_costs_infinitely_much():
+    """A rollout that diverged (a secondary impact in SUMO can throw the prediction far off)
+    ranks last: its cost and its score are infinite, not NaN, which compares false with
+    everything and would keep a diverged plan as the start."""
+    from postcrash.control.mpc import Planner
+
+    xs = np.zeros((4, 6))
+    xs[2, 2] = np.nan
+    assert Planner._cost(None, xs, np.zeros((3, 6))) == np.inf
+    xs[2, 2] = np.inf
+    assert Planner._score(None, xs) == np.inf

@@ -420,7 +420,10 @@ class Planner:
 
     def _cost(self, xs: np.ndarray, u: np.ndarray) -> float:
         """The QP's cost of a plan on the nonlinear rollout xs: the peak |e_y| (the past's
-        too), the states' and inputs' weighted squares."""
+        too), the states' and inputs' weighted squares; a rollout that diverged costs
+        infinitely much (not NaN, which no comparison would rank)."""
+        if not np.all(np.isfinite(xs)):
+            return math.inf
         dev = xs[1:].copy()
         dev[:, VX] -= self.vx_ref
         dev[:, EPSI] -= 2.0 * math.pi * np.round(xs[1:, EPSI] / (2.0 * math.pi))
@@ -431,7 +434,9 @@ class Planner:
     def _score(self, xs: np.ndarray) -> float:
         """A predicted outcome's cost (states x_0 … x_M at the plan's intervals, beyond its
         horizon too): the peak |e_y| (the past's too), the states' weighted squares per
-        second, the last state's terminal weights."""
+        second, the last state's terminal weights; infinite where the prediction diverged."""
+        if not np.all(np.isfinite(xs)):
+            return math.inf
         dev = xs[1:].copy()
         dev[:, VX] -= self.vx_ref
         dev[:, EPSI] -= 2.0 * math.pi * np.round(xs[1:, EPSI] / (2.0 * math.pi))
@@ -477,6 +482,8 @@ class Planner:
     def _solve(self, xs, u, a_blocks, b_blocks) -> np.ndarray | None:
         """The QP about (xs, u): δu (N, n_u), or None where it fails or runs out of
         iterations."""
+        if not np.all(np.isfinite(xs)):  # the nominal rollout diverged: no QP about it
+            return None
         lay, lim, n, n_u = self.layout, self.limits, self.n, self.n_u
         inf = np.inf
         x_lo = np.full(lay.nz, -inf)
