@@ -6,7 +6,10 @@ Each figure is the output of a postcrash command (a control kind's is drawn here
 trajectory), copied into docs/figures/ and, above 300 KB, reduced to a palette PNG. The runs
 are small (a few minutes on one core in all): the paper's cases, Case 1 under each control kind,
 two SUMO runs, and the controllers experiment without its `tuned` kind (whose 2000 impacts take
-about 17 min at 0.5 s a run), on one worker; and the multiple-event study (``--only study``:
+about 17 min at 0.5 s a run), on one worker; the side impacts' first 200 under every kind (2
+workers) beside the oracle's records of them (out/docs/side_impacts_oracle.jsonl: made once
+by scripts/bench_optimal.py where it is missing, about an hour on 2 cores, and kept); and the
+multiple-event study (``--only study``:
 scenarios/experiments/multi_event.toml, 1040 SUMO runs on 2 workers, its paired table into
 docs/impacts.md). The figures' numbers go to docs/figures/figures.json, which the pages quote.
 """
@@ -22,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+import pyarrow.parquet as pq
 from PIL import Image
 
 REPO = Path(__file__).resolve().parent.parent
@@ -41,8 +46,12 @@ seed = 2024
 "control.kind" = {{grid = ["none", "brake", "heuristic", "feedback"]}}
 """
 
-# scenarios/experiments/side_impacts.toml with 250 impacts a kind instead of 2000.
-SIDE_IMPACTS_RUNS = 250
+# scenarios/experiments/side_impacts.toml with the oracle's 200 impacts a kind instead of 2000,
+# and the oracle's records of them: scripts/bench_optimal.py's, made once (about an hour on 2
+# cores) and kept in out/docs/, as the study's folder is.
+SIDE_IMPACTS_RUNS = 200
+ORACLE_RECORDS = REPO / "out" / "docs" / "side_impacts_oracle.jsonl"
+LANE_M = 3.2  # m: "within 3.2 m", a narrow lane (the batch summary's lane is the road's)
 
 
 def postcrash(*args: str) -> None:
@@ -176,9 +185,95 @@ def side_impacts(tmp: Path, numbers: dict) -> None:
     text = text.replace("runs = 2000", f"runs = {SIDE_IMPACTS_RUNS}")
     experiment = tmp / "side_impacts.toml"
     experiment.write_text(text)
-    postcrash("batch", experiment, "-o", tmp / "side_impacts", "--workers", "1")
-    keep(tmp / "side_impacts" / "recovery_by_delta_v.png", "side_impacts_by_delta_v.png")
-    numbers["side_impacts"] = groups(tmp / "side_impacts" / "summary.json")
+    postcrash("batch", experiment, "-o", tmp / "side_impacts", "--workers", "2")
+    if not ORACLE_RECORDS.exists():
+        ORACLE_RECORDS.parent.mkdir(parents=True, exist_ok=True)
+        partial = ORACLE_RECORDS.with_suffix(".partial")
+        command = [sys.executable, str(REPO / "scripts" / "bench_optimal.py"), "--no-paper",
+                   "--impacts", str(SIDE_IMPACTS_RUNS), "--out", str(partial)]
+        print("$", " ".join(command[1:]), flush=True)
+        subprocess.run(command, check=True, cwd=REPO)
+        partial.replace(ORACLE_RECORDS)
+    table = pq.read_table(tmp / "side_impacts" / "results.parquet")
+    numbers["side_impacts"] = by_delta_v(table, oracle_peaks(SIDE_IMPACTS_RUNS),
+                                         FIGURES / "side_impacts_by_delta_v.png")
+
+
+def oracle_peaks(runs: int) -> np.ndarray:
+    """The oracle's peak lateral deviation of each of the first ``runs`` side impacts, by
+    sample (its records are the feedback's runs of the 2000-run experiment: index 6000 + the
+    sample); NaN where it has none."""
+    peaks = np.full(runs, np.nan)
+    for line in ORACLE_RECORDS.read_text(encoding="utf-8").splitlines():
+        record = json.loads(line)
+        sample = int(record["label"].split("-")[1]) % 2000
+        if sample < runs:
+            peaks[sample] = record["peak_lateral_deviation_m"]
+    return peaks
+
+
+def by_delta_v(table, oracle: np.ndarray, path: Path) -> dict:
+    """The share of impacts whose peak deviation is within 3.2 m and its median, by the impact's
+    delta-V (bins of 2 m/s), a line a control kind and one for the oracle, on the same impacts:
+    one figure, and its numbers."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = len(oracle)
+    kinds = list(dict.fromkeys(table["control.kind"].to_pylist()))
+    index = table["index"].to_numpy()
+    kind_of = np.array(table["control.kind"].to_pylist())
+    peak = table["peak_lateral_deviation_m"].to_numpy(zero_copy_only=False)
+    dv = table["delta_v_mps"].to_numpy(zero_copy_only=False)
+    samples = index % runs
+    delta_v = np.full(runs, np.nan)
+    delta_v[samples] = dv
+    lines = {}
+    for kind in kinds:
+        here = kind_of == kind
+        line = np.full(runs, np.nan)
+        line[samples[here]] = peak[here]
+        lines[kind] = line
+    have = np.isfinite(oracle)
+    lines["oracle"] = oracle
+    edges = np.arange(0.0, 2.0 * np.ceil(np.nanmax(delta_v) / 2.0) + 1.0, 2.0)
+    bins = np.digitize(delta_v, edges) - 1
+    fig, (a, b, c) = plt.subplots(3, 1, figsize=(9, 9), sharex=True, layout="constrained",
+                                  gridspec_kw={"height_ratios": [3, 2, 1]})
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    record = {"impacts": int(have.sum()), "bins_mps": edges.tolist(), "kinds": {}}
+    for i, (kind, line) in enumerate(lines.items()):
+        share, median = [], []
+        for k in range(len(centres)):
+            mine = (bins == k) & have
+            values = line[mine]
+            share.append(100.0 * float(np.mean(values <= LANE_M)) if mine.any() else np.nan)
+            median.append(float(np.median(values)) if mine.any() else np.nan)
+        style = dict(color="black", ls="--", lw=2.0) if kind == "oracle" else \
+            dict(color=f"C{i}", lw=1.6)
+        a.plot(centres, share, marker="o", ms=4, label=kind, **style)
+        b.plot(centres, median, marker="o", ms=4, **style)
+        values = line[have]
+        record["kinds"][kind] = {
+            "within_3_2_m_fraction": float(np.mean(values <= LANE_M)),
+            "median_peak_m": float(np.median(values)),
+            "within_3_2_m_by_bin_percent": [None if np.isnan(v) else round(v, 1) for v in share]}
+    n = np.array([int(((bins == k) & have).sum()) for k in range(len(centres))])
+    c.bar(centres, n, width=1.8, color="0.6")
+    a.set(ylabel=f"peak lateral deviation ≤ {LANE_M:g} m [%]", ylim=(-2, 102),
+          title=f"{int(have.sum())} side impacts (side_impacts.toml), each under every kind "
+                "and the oracle")
+    a.legend(fontsize=8)
+    b.set(ylabel="median peak lateral deviation [m]", yscale="log")
+    c.set(xlabel="delta-V [m/s] (bins of 2 m/s = 7.2 km/h)", ylabel="impacts a bin")
+    for ax in (a, b):
+        ax.grid(color="0.9")
+    top = a.secondary_xaxis("top", functions=(lambda v: v * 3.6, lambda v: v / 3.6))
+    top.set_xlabel("delta-V [km/h]")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return record
 
 
 # The study's tables go into docs/impacts.md between these lines.
