@@ -1,0 +1,99 @@
+"""The mpc beside the feedback and the oracle on the first N impacts of side_impacts.toml, with
+``[control.mpc]`` keys set: the share within 3.2 m, the median peak and, impact by impact, the
+median of the mpc's peak over the feedback's and over the oracle's.
+
+    python scripts/bench_mpc.py --impacts 200 --workers 2 --set iterations=2
+
+The oracle's records are those of scripts/docs_figures.py (out/docs/side_impacts_oracle.jsonl,
+made by scripts/bench_optimal.py); impacts without one are left out of the oracle's columns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
+ORACLE = REPO / "out" / "docs" / "side_impacts_oracle.jsonl"
+LANE_M = 3.2
+
+
+def _run(job: tuple[int, str, dict]) -> tuple[int, str, dict]:
+    from postcrash.batch.experiment import load_experiment
+    from postcrash.runner import run_scenario
+    from postcrash.scenario import validate
+
+    sample, kind, keys = job
+    experiment = load_experiment(ENVELOPE)
+    run = next(r for r in experiment.plan()
+               if r.point.get("control.kind") == kind and r.sample == sample)
+    _, _, data, _ = experiment.item(run)
+    if kind == "mpc":
+        data["control"]["mpc"] = keys
+    with tempfile.TemporaryDirectory() as folder:
+        metrics = run_scenario(validate(data, str(ENVELOPE), base=experiment.base_path.parent),
+                               Path(folder), str(ENVELOPE), plot=False).metrics
+    return sample, kind, metrics
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--impacts", type=int, default=20)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a [control.mpc] key, e.g. iterations=2")
+    args = parser.parse_args()
+    keys = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            parser.error(f"--set {item}: expected KEY=VALUE")
+        keys[key] = _value(value)
+    jobs = [(s, kind, keys) for s in range(args.impacts) for kind in ("feedback", "mpc")]
+    peaks: dict[str, np.ndarray] = {k: np.full(args.impacts, np.nan) for k in ("feedback", "mpc")}
+    updates = []
+    start = time.perf_counter()
+    with Pool(args.workers) as pool:
+        for sample, kind, metrics in pool.imap_unordered(_run, jobs):
+            peaks[kind][sample] = metrics["peak_lateral_deviation_m"]
+            if kind == "mpc":
+                updates.append(metrics["mpc_solve_ms_p50"])
+    oracle = np.full(args.impacts, np.nan)
+    if ORACLE.exists():
+        for line in ORACLE.read_text(encoding="utf-8").splitlines():
+            record = json.loads(line)
+            sample = int(record["label"].split("-")[1]) % 2000
+            if sample < args.impacts:
+                oracle[sample] = record["peak_lateral_deviation_m"]
+    fb, mpc = peaks["feedback"], peaks["mpc"]
+    print(f"[control.mpc] {keys or 'defaults'}: {args.impacts} impacts in "
+          f"{time.perf_counter() - start:.0f} s")
+    print(f"  within {LANE_M:g} m: feedback {np.mean(fb <= LANE_M):.1%}, mpc "
+          f"{np.mean(mpc <= LANE_M):.1%}; median peak {np.median(fb):.3f} / {np.median(mpc):.3f} "
+          f"m; mpc over feedback, median {np.median(mpc / fb):.3f}; an update's median "
+          f"{np.median(updates):.2f} ms")
+    have = np.isfinite(oracle)
+    if have.any():
+        print(f"  on the {have.sum()} with the oracle's record: oracle within {LANE_M:g} m "
+              f"{np.mean(oracle[have] <= LANE_M):.1%}, mpc {np.mean(mpc[have] <= LANE_M):.1%}; "
+              f"mpc over the oracle, median {np.median(mpc[have] / oracle[have]):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
