@@ -124,8 +124,8 @@ class FeedbackGuide:
                  min_speed: float, vx0: float, interval_s: float, intervals: int) -> None:
         law = dataclasses.replace(control, kind="feedback", rate_hz=ControlSpec.rate_hz,
                                   mpc=None)
-        self.control, _ = pack(law, vehicle=vehicle, model=model, vx0=vx0, substep=substep,
-                               path=reference, tyres=tyres)
+        self.control, initial = pack(law, vehicle=vehicle, model=model, vx0=vx0,
+                                     substep=substep, path=reference, tyres=tyres)
         # The rollouts take RK4 steps of about ROLLOUT_STEP_S, whole fractions of the law's
         # update period and of an interval: what they predict is compared, not logged.
         period = int(self.control[L.UPDATE_STEPS])
@@ -149,6 +149,12 @@ class FeedbackGuide:
                               if control.brakes_wheels() else [L.F_U], dtype=np.int64)
         self._log = integrate.new_log(1)
         self._max_steer = float(self.control[L.MAX_STEER])
+        # Load (or, on a cold cache, compile) the rollouts' kernels, the law's and the planned
+        # kind's, now, not in the first update, whose planning time is measured
+        # (mpc_solve_ms_p99 read 17 s on a cold cache).
+        still = np.array([vx0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        self.rollout(0, still, initial, 0.0, None, 0.0, 0)
+        self.rollout(0, still, initial, 0.0, np.zeros((intervals, len(self._held) + 1)), 0.0, 0)
 
     def rollout(self, k: int, state: np.ndarray, cs: np.ndarray, steer: float,
                 plan: np.ndarray | None, rate_reach: float,
