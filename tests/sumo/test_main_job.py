@@ -74,13 +74,24 @@ def test_the_printed_counts_are_the_records_and_the_plot(main_job):
     assert (folder / "run.png").stat().st_size > 20_000
 
 
+def _same_run(recorded: dict, metrics: dict) -> dict:
+    """The recorded numbers, each float as pytest.approx at 1e-9 of itself: the same code
+    gives the same run bit for bit on one machine, but not on two. Measured: this run's
+    peak lateral deviation read 1.710231931859152 m on the machine that made figures.json
+    and 1.710231931859144 m on another (an AMD EPYC), the same wheels and lock; numpy's
+    AVX-512 kernels and the numba kernels' target CPU were not the cause. A changed
+    result moves far more than 1e-9."""
+    return {k: pytest.approx(v, rel=1e-9, abs=1e-12) if isinstance(v, float) else v
+            for k, v in recorded.items()} == {k: metrics[k] for k in recorded}
+
+
 def test_the_docs_figures_numbers_are_this_run_s(main_job):
     """docs/figures/figures.json (scripts/docs_figures.py --only sumo) is this run."""
     folder, _ = main_job
     recorded = json.loads((REPO / "docs" / "figures" / "figures.json").read_text())
     for kind, numbers in recorded["sumo_case1_compare"].items():
         metrics = json.loads((folder / kind / "metrics.json").read_text())
-        assert numbers == {k: metrics[k] for k in numbers}, kind
+        assert _same_run(numbers, metrics), (kind, numbers, metrics)
     # The single run of docs/sumo.md's figure is the heuristic's run of the main job.
     heuristic = json.loads((folder / "heuristic" / "metrics.json").read_text())
-    assert recorded["sumo_case1"] == {k: heuristic[k] for k in recorded["sumo_case1"]}
+    assert _same_run(recorded["sumo_case1"], heuristic)
