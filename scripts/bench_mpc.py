@@ -4,7 +4,7 @@ median of the mpc's peak over the feedback's and over the oracle's.
 
     python scripts/bench_mpc.py --impacts 200 --workers 2 --set iterations=2
 
-The oracle's records are those of scripts/docs_figures.py (out/docs/side_impacts_oracle.jsonl,
+The oracle's records are those of scripts/docs_figures.py (docs/figures/side_impacts_oracle.jsonl,
 made by scripts/bench_optimal.py); impacts without one are left out of the oracle's columns.
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
-ORACLE = REPO / "out" / "docs" / "side_impacts_oracle.jsonl"
+ORACLE = REPO / "docs" / "figures" / "side_impacts_oracle.jsonl"
 LANE_M = 3.2
 
 

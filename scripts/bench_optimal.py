@@ -4,7 +4,9 @@ envelope under its feedback controller (the first N samples, as the batch draws 
 
 Prints the share converged, the median and p90 solve time, and the oracle's peak lateral
 deviation against the warm start's (the scenario's own controller); writes every record to
---out (JSON lines) as it goes.
+--out (JSON lines) as it goes. With --append, the side impacts --out already holds a record of
+are not solved again, and the new records go after them: an interrupted run goes on where it
+stopped.
 
     NUMBA_CACHE_DIR=/tmp/numba python scripts/bench_optimal.py --impacts 20 --out bench.jsonl
 """
@@ -39,13 +41,34 @@ def paper_cases():
             yield f"case{case}-{model}-feedback", validate(data, "paper case, feedback")
 
 
-def side_impacts(n: int, kind: str, first: int = 0):
+def side_impacts(n: int, kind: str, first: int = 0, skip: set[str] = frozenset()):
     experiment = load_experiment(ENVELOPE)
     runs = [r for r in experiment.plan() if r.point.get("control.kind") == kind][first:first + n]
     for run in runs:
         index, run_id, data, values = experiment.item(run)
+        if run_id in skip:
+            continue
         data["name"] = f"side-impact-{run_id}"
         yield run_id, validate(data, str(ENVELOPE), base=experiment.base_path.parent), values
+
+
+def kept(path: Path) -> list[dict]:
+    """The whole records of a JSON lines file (none if it is missing), the file cut to them:
+    a line a killed run left half-written goes."""
+    if not path.exists():
+        return []
+    records, text = [], path.read_text(encoding="utf-8")
+    for line in text.splitlines(keepends=True):
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+        if not line.endswith("\n"):
+            break
+    whole = "".join(json.dumps(r) + "\n" for r in records)
+    if whole != text:
+        path.write_text(whole, encoding="utf-8")
+    return records
 
 
 def _line(label: str, record: dict) -> str:
@@ -65,8 +88,13 @@ def main() -> int:
     parser.add_argument("--kind", default="feedback", help="the side impacts' controller")
     parser.add_argument("--no-paper", action="store_true", help="skip the paper's cases")
     parser.add_argument("--out", type=Path, help="JSON lines, one record a solve")
+    parser.add_argument("--append", action="store_true",
+                        help="keep --out's records and solve only the side impacts it lacks")
     args = parser.parse_args()
-    out = args.out.open("w", encoding="utf-8") if args.out else None
+    if args.append and not args.out:
+        parser.error("--append needs --out")
+    done = kept(args.out) if args.append else []
+    out = args.out.open("a" if args.append else "w", encoding="utf-8") if args.out else None
     records = []
 
     def keep(label, record, values=None):
@@ -81,7 +109,9 @@ def main() -> int:
         for label, scenario in paper_cases():
             keep(label, solve(scenario).record)
     impacts = []
-    for run_id, scenario, values in side_impacts(args.impacts, args.kind, args.first):
+    labels = {record["label"] for record in done}
+    for run_id, scenario, values in side_impacts(args.impacts, args.kind, args.first,
+                                                 labels):
         record = solve(scenario).record
         keep(run_id, record, values)
         impacts.append(record)

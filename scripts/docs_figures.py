@@ -7,8 +7,9 @@ trajectory), copied into docs/figures/ and, above 300 KB, reduced to a palette P
 are small (a few minutes on one core in all): the paper's cases, Case 1 under each control kind,
 two SUMO runs, and the controllers experiment without its `tuned` kind (whose 2000 impacts take
 about 17 min at 0.5 s a run), on one worker; the side impacts' first 200 under every kind (2
-workers) beside the oracle's records of them (out/docs/side_impacts_oracle.jsonl: made once
-by scripts/bench_optimal.py where it is missing, about an hour on 2 cores, and kept); and the
+workers) beside the oracle's records of them (docs/figures/side_impacts_oracle.jsonl: made by
+scripts/bench_optimal.py, hours on one core, and kept in the repository; the impacts it lacks
+are solved and added); and the
 multiple-event study (``--only study``:
 scenarios/experiments/multi_event.toml, 1040 SUMO runs on 2 workers, its paired table into
 docs/impacts.md). The figures' numbers go to docs/figures/figures.json, which the pages quote.
@@ -47,10 +48,10 @@ seed = 2024
 """
 
 # scenarios/experiments/side_impacts.toml with the oracle's 200 impacts a kind instead of 2000,
-# and the oracle's records of them: scripts/bench_optimal.py's, made once (about an hour on 2
-# cores) and kept in out/docs/, as the study's folder is.
+# and the oracle's records of them: scripts/bench_optimal.py's, kept in the repository (a solve
+# takes 20 s to 10 min: a new checkout should not make them again).
 SIDE_IMPACTS_RUNS = 200
-ORACLE_RECORDS = REPO / "out" / "docs" / "side_impacts_oracle.jsonl"
+ORACLE_RECORDS = FIGURES / "side_impacts_oracle.jsonl"
 LANE_M = 3.2  # m: "within 3.2 m", a narrow lane (the batch summary's lane is the road's)
 
 
@@ -186,14 +187,11 @@ def side_impacts(tmp: Path, numbers: dict) -> None:
     experiment = tmp / "side_impacts.toml"
     experiment.write_text(text)
     postcrash("batch", experiment, "-o", tmp / "side_impacts", "--workers", "2")
-    if not ORACLE_RECORDS.exists():
-        ORACLE_RECORDS.parent.mkdir(parents=True, exist_ok=True)
-        partial = ORACLE_RECORDS.with_suffix(".partial")
+    if np.isnan(oracle_peaks(SIDE_IMPACTS_RUNS)).any():  # the impacts it lacks, added
         command = [sys.executable, str(REPO / "scripts" / "bench_optimal.py"), "--no-paper",
-                   "--impacts", str(SIDE_IMPACTS_RUNS), "--out", str(partial)]
+                   "--impacts", str(SIDE_IMPACTS_RUNS), "--out", str(ORACLE_RECORDS), "--append"]
         print("$", " ".join(command[1:]), flush=True)
         subprocess.run(command, check=True, cwd=REPO)
-        partial.replace(ORACLE_RECORDS)
     table = pq.read_table(tmp / "side_impacts" / "results.parquet")
     numbers["side_impacts"] = by_delta_v(table, oracle_peaks(SIDE_IMPACTS_RUNS),
                                          FIGURES / "side_impacts_by_delta_v.png")
@@ -204,6 +202,8 @@ def oracle_peaks(runs: int) -> np.ndarray:
     sample (its records are the feedback's runs of the 2000-run experiment: index 6000 + the
     sample); NaN where it has none."""
     peaks = np.full(runs, np.nan)
+    if not ORACLE_RECORDS.exists():
+        return peaks
     for line in ORACLE_RECORDS.read_text(encoding="utf-8").splitlines():
         record = json.loads(line)
         sample = int(record["label"].split("-")[1]) % 2000
