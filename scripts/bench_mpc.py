@@ -19,6 +19,7 @@ from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 
 REPO = Path(__file__).resolve().parent.parent
 ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
@@ -26,22 +27,59 @@ ORACLE = REPO / "docs" / "figures" / "side_impacts_oracle.jsonl"
 LANE_M = 3.2
 
 
-def _run(job: tuple[int, str, dict]) -> tuple[int, str, dict]:
+def _run(job: tuple[int, str, dict, Path | None]) -> tuple[int, str, dict]:
     from postcrash.batch.experiment import load_experiment
+    from postcrash.control import mpc
     from postcrash.runner import run_scenario
     from postcrash.scenario import validate
 
-    sample, kind, keys = job
+    sample, kind, keys, seeds = job
     experiment = load_experiment(ENVELOPE)
-    run = next(r for r in experiment.plan()
-               if r.point.get("control.kind") == kind and r.sample == sample)
-    _, _, data, _ = experiment.item(run)
+
+    def item(kind):
+        return experiment.item(next(r for r in experiment.plan()
+                                    if r.point.get("control.kind") == kind
+                                    and r.sample == sample))
+
+    _, _, data, _ = item(kind)
     if kind == "mpc":
         data["control"]["mpc"] = keys
-    with tempfile.TemporaryDirectory() as folder:
-        metrics = run_scenario(validate(data, str(ENVELOPE), base=experiment.base_path.parent),
-                               Path(folder), str(ENVELOPE), plot=False).metrics
+    update = mpc.Planner.update
+    optimum = seeds / f"{item('feedback')[1]}.parquet" if seeds and kind == "mpc" else None
+    if optimum is not None and optimum.exists():
+        mpc.Planner.update = _seeded(update, pq.read_table(optimum).to_pydict())
+    try:
+        with tempfile.TemporaryDirectory() as folder:
+            metrics = run_scenario(validate(data, str(ENVELOPE),
+                                            base=experiment.base_path.parent),
+                                   Path(folder), str(ENVELOPE), plot=False).metrics
+    finally:
+        mpc.Planner.update = update
+    metrics["seeded"] = optimum is not None and optimum.exists()
     return sample, kind, metrics
+
+
+def _seeded(update, optimum: dict):
+    """``Planner.update`` whose first update starts from the oracle's plan (its steering's
+    rate, wheel brakes and force over the horizon, from its trajectory) as the last plan,
+    shifted: the bound on what a better first plan would give."""
+    from postcrash.control import mpc
+    from postcrash.optimal import BRAKE_COLUMNS
+
+    t_o = np.array(optimum["t"])
+
+    def seeded(self, t, state, cs):
+        if self.plan is None:
+            ts = t + np.arange(self.n + 1) * self.dt
+            mid = ts[:-1] + self.dt / 2
+            columns = [np.diff(np.interp(ts, t_o, optimum["steer"])) / self.dt]
+            if self.brakes:
+                columns += [np.interp(mid, t_o, optimum[c]) / mpc.KN for c in BRAKE_COLUMNS]
+            columns.append(np.interp(mid, t_o, optimum["force"]) / mpc.KN)
+            self.plan = mpc.Plan(t, np.clip(np.stack(columns, 1), self.u_lo, self.u_hi))
+        return update(self, t, state, cs)
+
+    return seeded
 
 
 def _value(text: str):
@@ -55,6 +93,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--impacts", type=int, default=20)
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--seed-oracle", type=Path, metavar="DIR",
+                        help="start the mpc's first update from the oracle's plan, where DIR "
+                             "(bench_optimal.py --trajectories) has it")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a [control.mpc] key, e.g. iterations=2")
     args = parser.parse_args()
@@ -64,15 +105,18 @@ def main() -> int:
         if not sep:
             parser.error(f"--set {item}: expected KEY=VALUE")
         keys[key] = _value(value)
-    jobs = [(s, kind, keys) for s in range(args.impacts) for kind in ("feedback", "mpc")]
+    jobs = [(s, kind, keys, args.seed_oracle) for s in range(args.impacts)
+            for kind in ("feedback", "mpc")]
     peaks: dict[str, np.ndarray] = {k: np.full(args.impacts, np.nan) for k in ("feedback", "mpc")}
     updates = []
+    seeded = np.zeros(args.impacts, dtype=bool)
     start = time.perf_counter()
     with Pool(args.workers) as pool:
         for sample, kind, metrics in pool.imap_unordered(_run, jobs):
             peaks[kind][sample] = metrics["peak_lateral_deviation_m"]
             if kind == "mpc":
                 updates.append(metrics["mpc_solve_ms_p50"])
+                seeded[sample] = metrics["seeded"]
     oracle = np.full(args.impacts, np.nan)
     if ORACLE.exists():
         for line in ORACLE.read_text(encoding="utf-8").splitlines():
@@ -92,6 +136,12 @@ def main() -> int:
         print(f"  on the {have.sum()} with the oracle's record: oracle within {LANE_M:g} m "
               f"{np.mean(oracle[have] <= LANE_M):.1%}, mpc {np.mean(mpc[have] <= LANE_M):.1%}; "
               f"mpc over the oracle, median {np.median(mpc[have] / oracle[have]):.3f}")
+    if seeded.any():
+        both = seeded & have
+        print(f"  seeded with the oracle's plan: {seeded.sum()} impacts, mpc within "
+              f"{LANE_M:g} m {np.mean(mpc[seeded] <= LANE_M):.1%} (feedback "
+              f"{np.mean(fb[seeded] <= LANE_M):.1%}, oracle {np.mean(oracle[both] <= LANE_M):.1%}"
+              f"); mpc over the oracle, median {np.median(mpc[both] / oracle[both]):.3f}")
     return 0
 
 

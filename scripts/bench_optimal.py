@@ -6,7 +6,8 @@ Prints the share converged, the median and p90 solve time, and the oracle's peak
 deviation against the warm start's (the scenario's own controller); writes every record to
 --out (JSON lines) as it goes. With --append, the side impacts --out already holds a record of
 are not solved again, and the new records go after them: an interrupted run goes on where it
-stopped.
+stopped. With --trajectories, each side impact's optimum is kept as a run's trajectory (its
+wheel brakes beside): scripts/bench_mpc.py seeds the mpc's first plan with it.
 
     NUMBA_CACHE_DIR=/tmp/numba python scripts/bench_optimal.py --impacts 20 --out bench.jsonl
 """
@@ -19,6 +20,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from postcrash.batch.experiment import load_experiment
 from postcrash.optimal import solve
@@ -88,6 +91,8 @@ def main() -> int:
     parser.add_argument("--kind", default="feedback", help="the side impacts' controller")
     parser.add_argument("--no-paper", action="store_true", help="skip the paper's cases")
     parser.add_argument("--out", type=Path, help="JSON lines, one record a solve")
+    parser.add_argument("--trajectories", type=Path, metavar="DIR",
+                        help="each side impact's optimum as DIR/LABEL.parquet (a run's columns)")
     parser.add_argument("--append", action="store_true",
                         help="keep --out's records and solve only the side impacts it lacks")
     args = parser.parse_args()
@@ -112,7 +117,11 @@ def main() -> int:
     labels = {record["label"] for record in done}
     for run_id, scenario, values in side_impacts(args.impacts, args.kind, args.first,
                                                  labels):
-        record = solve(scenario).record
+        result = solve(scenario)
+        if args.trajectories:
+            args.trajectories.mkdir(parents=True, exist_ok=True)
+            pq.write_table(pa.table(result.trajectory), args.trajectories / f"{run_id}.parquet")
+        record = result.record
         keep(run_id, record, values)
         impacts.append(record)
     for name, group in (("paper cases", [r for r in records if r["label"].startswith("case")]),
