@@ -74,8 +74,8 @@ def test_the_printed_counts_are_the_records_and_the_plot(main_job):
     assert (folder / "run.png").stat().st_size > 20_000
 
 
-def _same_run(recorded: dict, metrics: dict) -> dict:
-    """The recorded numbers, each float as pytest.approx at 1e-9 of itself: the same code
+def _same_run(recorded: dict, metrics: dict) -> bool:
+    """Whether the recorded numbers are this run's, each float to 1e-9 of itself: the same code
     gives the same run bit for bit on one machine, but not on two. Measured: this run's
     peak lateral deviation read 1.710231931859152 m on the machine that made figures.json
     and 1.710231931859144 m on another (an AMD EPYC), the same wheels and lock; numpy's
