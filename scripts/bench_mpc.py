@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from docs_figures import LANE_M, oracle_peaks
+
 REPO = Path(__file__).resolve().parent.parent
 ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
-ORACLE = REPO / "docs" / "figures" / "side_impacts_oracle.jsonl"
-LANE_M = 3.2
 
 
 def _run(job: tuple[int, str, dict, Path | None]) -> tuple[int, str, dict]:
@@ -117,13 +117,7 @@ def main() -> int:
             if kind == "mpc":
                 updates.append(metrics["mpc_solve_ms_p50"])
                 seeded[sample] = metrics["seeded"]
-    oracle = np.full(args.impacts, np.nan)
-    if ORACLE.exists():
-        for line in ORACLE.read_text(encoding="utf-8").splitlines():
-            record = json.loads(line)
-            sample = int(record["label"].split("-")[1]) % 2000
-            if sample < args.impacts:
-                oracle[sample] = record["peak_lateral_deviation_m"]
+    oracle = oracle_peaks(args.impacts)
     fb, mpc = peaks["feedback"], peaks["mpc"]
     print(f"[control.mpc] {keys or 'defaults'}: {args.impacts} impacts in "
           f"{time.perf_counter() - start:.0f} s")
