@@ -35,7 +35,8 @@ def test_an_mpc_run_is_the_same_twice_and_within_its_limits(tmp_path):
     first, second = _run(_side(), tmp_path / "a"), _run(_side(), tmp_path / "b")
     for name, column in first.trajectory.items():
         assert np.array_equal(column, second.trajectory[name]), name
-    timing = {k for k in first.metrics if k.startswith("mpc_") and k.endswith(("p50", "p99"))}
+    timing = {k for k in first.metrics
+              if k.startswith("mpc_") and k.endswith(("p50", "p99", "search_ms"))}
     assert {k: v for k, v in first.metrics.items() if k not in timing} == \
         {k: v for k, v in second.metrics.items() if k not in timing}
     m = first.metrics

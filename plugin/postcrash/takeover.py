@@ -133,6 +133,7 @@ class FeedbackGuide:
         q = max(j for j in range(1, max(1, int(ROLLOUT_STEP_S / substep + 1e-9)) + 1)
                 if period % j == 0 and m % j == 0)
         substep *= q
+        self._coarse = q  # the run's sub-steps a rollout's step
         self._fast, _ = pack(law, vehicle=vehicle, model=model, vx0=vx0, substep=substep,
                              path=reference, tyres=tyres)
         self.planned = planned  # the planned kind's record: it holds a plan's inputs
@@ -166,37 +167,11 @@ class FeedbackGuide:
         units), the plan's inputs held interval by interval as the kernel holds a planned
         kind's, then the law for the ``tail`` intervals after it."""
         n, h, m = self._n, self.substep, self._m
-        total = n + tail
-        x = state.copy()
-        cs = cs.copy()
-        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k * h, 0.0
-        at_first = np.zeros((total, L.N_CSTATE))
-        at_end = np.zeros((total, L.N_CSTATE))
-        states = np.zeros((total, 6))
-        no_plan = np.zeros((0, len(self._held) + 1))
-        if plan is None:
-            cs[L.NEXT_K] = k
-            done = integrate.run_intervals(
-                x, k, total, m, self._first, h, self._model, self._params, self._fast, cs,
-                self._path, self._min_speed, no_plan, self._held, 0.0, self._max_steer,
-                self._log, at_first, at_end, states)
-        else:
-            cs[L.NEXT_K] = 1 << 62
-            done = integrate.run_intervals(
-                x, k, n, m, 0, h, self._model, self._params, self.planned, cs, self._path,
-                self._min_speed, plan, self._held, rate_reach, self._max_steer, self._log,
-                at_first, at_end, states)
-            if done == n:
-                cs[L.NEXT_K] = k + n * m  # the law takes over from the plan's end
-                done += integrate.run_intervals(
-                    x, k + n * m, tail, m, 0, h, self._model, self._params, self._fast, cs,
-                    self._path, self._min_speed, no_plan, self._held, 0.0, self._max_steer,
-                    self._log, at_first[n:], at_end[n:], states[n:])
-        if done < total:  # RK4 diverged: the prediction stays where it was
-            last = states[done - 1] if done else state
-            states[done:] = last
-            at_end[done:] = at_end[done - 1] if done else cs
-        ends = (k + m * np.arange(1, total + 1)) * h
+        if plan is not None and len(plan) != n:
+            raise ValueError(f"a plan of {len(plan)} intervals, expected {n}")
+        done, at_first, at_end, states = self._predict(k, state, cs, steer, plan, rate_reach,
+                                                       n + tail, h, m, self._fast)
+        ends = (k + m * np.arange(1, n + tail + 1)) * h
         steers = np.concatenate([[steer], np.clip(
             at_end[:, L.D_U] + at_end[:, L.RATE] * (ends - at_end[:, L.T_U]),
             -self._max_steer, self._max_steer)])
@@ -210,6 +185,56 @@ class FeedbackGuide:
         frenet = np.column_stack([e_y, e_psi - e_psi[0] + wrap_angle(e_psi[0]),
                                   pose[:, 0], pose[:, 1], pose[:, 2], steers])
         return out, frenet
+
+    def peak(self, k: int, state: np.ndarray, cs: np.ndarray, steer: float,
+             plan: np.ndarray | None, rate_reach: float, intervals: int,
+             exact: bool) -> float:
+        """The largest |e_y| of a prediction of ``intervals`` intervals from ``state`` at
+        global sub-step k: ``plan``'s rows (any number, the units of ``rollout``'s; None:
+        none) held, then the law; at the rollouts' coarser step, or (``exact``) at the run's
+        own sub-step, as the run would drive it. Infinite where RK4 diverged."""
+        h, m, law = self.substep, self._m, self._fast
+        plan = plan if plan is not None else np.zeros((0, len(self._held) + 1))
+        if exact:
+            h, m, law, k = h / self._coarse, m * self._coarse, self.control, k * self._coarse
+        done, _, _, states = self._predict(k, state, cs, steer, plan, rate_reach, intervals,
+                                           h, m, law)
+        if done < intervals:
+            return math.inf
+        e_y, _, _ = self._reference.along(states[:, 3], states[:, 4], states[:, 5])
+        return float(np.max(np.abs(e_y)))
+
+    def _predict(self, k, state, cs, steer, plan, rate_reach, total, h, m, law):
+        """(intervals done, the running state at each interval's first step and at its end,
+        the states at the ends): ``plan``'s rows held, then the law (record ``law``) to
+        ``total`` intervals of m steps of h; after a divergence the states stay where they
+        were."""
+        x = state.copy()
+        cs = cs.copy()
+        cs[L.D_U], cs[L.T_U], cs[L.RATE] = steer, k * h, 0.0
+        at_first = np.zeros((total, L.N_CSTATE))
+        at_end = np.zeros((total, L.N_CSTATE))
+        states = np.zeros((total, 6))
+        no_plan = np.zeros((0, len(self._held) + 1))
+        p = 0 if plan is None else min(len(plan), total)
+        done = 0
+        if p:
+            cs[L.NEXT_K] = 1 << 62
+            done = integrate.run_intervals(
+                x, k, p, m, 0, h, self._model, self._params, self.planned, cs, self._path,
+                self._min_speed, plan, self._held, rate_reach, self._max_steer, self._log,
+                at_first, at_end, states)
+        if done == p and p < total:
+            cs[L.NEXT_K] = k + p * m  # the law takes over from the plan's end
+            first = self._first if p == 0 else 0
+            done += integrate.run_intervals(
+                x, k + p * m, total - p, m, first, h, self._model, self._params, law, cs,
+                self._path, self._min_speed, no_plan, self._held, 0.0, self._max_steer,
+                self._log, at_first[p:], at_end[p:], states[p:])
+        if done < total:  # RK4 diverged: the prediction stays where it was
+            states[done:] = states[done - 1] if done else state
+            at_end[done:] = at_end[done - 1] if done else cs
+        return done, at_first, at_end, states
 
 
 class Takeover:

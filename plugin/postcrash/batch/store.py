@@ -61,7 +61,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "collisions_json": pa.string(),  # the run's collisions.parquet rows, as a JSON list
     # A model-predictive controller's updates (DESIGN §3.12): the planning's and a QP's wall
     # time (ms), the updates, those that kept the last plan's input, handed the period to the
-    # feedback law or were inside the terminal band.
+    # feedback law or were inside the terminal band; the impact's search (control.search).
     "mpc_solve_ms_p50": pa.float64(),
     "mpc_solve_ms_p99": pa.float64(),
     "mpc_qp_ms_p50": pa.float64(),
@@ -70,6 +70,8 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
     "mpc_fallbacks": pa.int64(),
     "mpc_handed": pa.int64(),
     "mpc_terminal": pa.int64(),
+    "mpc_search_ms": pa.float64(),  # the impact's search, wall time (0: none made)
+    "mpc_search_hold_s": pa.float64(),  # how long the manoeuvre it chose held (0: none)
     "status": pa.string(),
     "message": pa.string(),  # why a run ended as it did (a diverged run: the sub-step it needs)
     "error": pa.string(),
@@ -83,7 +85,7 @@ METRIC_COLUMNS: dict[str, pa.DataType] = {
 }
 # The columns that differ from one execution of the same runs to another.
 TIMING_COLUMNS = ("wall_s", "sumo_s", "kernel_s", "contacts_s", "adapter_s", "mpc_solve_ms_p50",
-                  "mpc_solve_ms_p99", "mpc_qp_ms_p50", "mpc_qp_ms_p99")
+                  "mpc_solve_ms_p99", "mpc_qp_ms_p50", "mpc_qp_ms_p99", "mpc_search_ms")
 _ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string(), bool: pa.bool_()}
 
 

@@ -1,7 +1,10 @@
 """Model-predictive control (DESIGN §3.12, ``control.kind = "mpc"``): the oracle's problem
 (§3.11) solved again at every update over a finite horizon, as a QP.
 
-At each update, from the measured state and the steering the actuator holds:
+At the first update that plans, the impact's search (``control.search``, ``search_s``) may
+choose an open-loop manoeuvre, then the feedback law, for the whole run instead: a spun car's
+first tenths of a second decide more than a horizon of 2.5 s sees. Otherwise, and at each
+update, from the measured state and the steering the actuator holds:
 
 1. the last plan's inputs, shifted to start now (the first update: the steering held, no
    brakes, the holding force), are rolled out on the run's own model and tyres
@@ -43,6 +46,7 @@ import piqp
 import scipy.sparse as sp
 
 from postcrash.control import layout as L
+from postcrash.control import search
 from postcrash.optimal_model import (
     SMOOTH_MPS,
     Limits,
@@ -87,6 +91,12 @@ class MpcSpec:
     terminal_heading_deg: float = 2.0  # deg
     terminal_yaw_rate_rad_s: float = 0.05  # rad/s, off the path's own turning
     terminal_lateral_speed_mps: float = 0.5  # m/s, |e_y'|: not sliding across the path
+    # The impact's search (control.search): its prediction (0 s: none), the manoeuvres'
+    # holds, how many are predicted again at the run's sub-step, the law's peak to beat by.
+    search_s: float = 0.0  # s
+    search_holds_s: tuple[float, ...] = (0.1, 0.2, 0.3, 0.5)  # s
+    search_exact: int = 3
+    search_margin_m: float = 0.3  # m
 
 
 @lru_cache(maxsize=16)
@@ -277,6 +287,14 @@ class Planner:
         self.handed = 0  # updates that handed their period over to the feedback law
         self.terminal = 0  # updates inside the terminal band: the law drove, unplanned
         self.solve_s: list[float] = []  # each update's planning: rollouts, linearisations, QPs
+        self.searched = False  # the impact's search made (control.search)
+        self.search_ms = 0.0  # its wall time
+        self.search_hold_s = 0.0  # how long the manoeuvre it chose holds (0: none)
+        # The manoeuvre it chose: (its start, its inputs interval by interval); the law drives
+        # after it (``law_after``).
+        self.manoeuvre: tuple[float, np.ndarray] | None = None
+        self.law_after = False
+        self.followed = 0  # updates that drove the manoeuvre, or the law after it
         self.qp_s: list[float] = []  # each QP's solve
 
     def _bounds(self) -> None:
@@ -321,6 +339,12 @@ class Planner:
         steer = min(max(steer, -self.limits.max_steer_rad), self.limits.max_steer_rad)
         x0 = np.array([e_y[0], wrap_angle(e_psi[0]), vx, vy, wz, steer])
         self.peak = max(self.peak, abs(float(e_y[0])))
+        if self.manoeuvre is not None:  # the search's manoeuvre, then the law, as predicted
+            return self._drive(t, steer, cs)
+        if self.law_after:
+            self.plan = Plan(t, self._shifted(t))
+            self.followed += 1
+            return True
         start = time.perf_counter()
         kappa = self._curvature(float(station[0]), None)
         if self.guide is not None and self.spec.guide == "feedback":
@@ -337,11 +361,21 @@ class Planner:
                     self.handed += 1
                     self.solve_s.append(time.perf_counter() - start)
                 return True
+        k = round(t / self.guide.substep) if self.guide is not None else 0
+        if self.guide is not None and self.spec.search_s > 0.0 and not self.searched:
+            # The first update that plans: the impact's search (control.search).
+            self.searched = True
+            begun = time.perf_counter()
+            rows = search.search(self, k, state, cs, steer)
+            self.search_ms = 1e3 * (time.perf_counter() - begun)
+            if rows is not None:
+                self.manoeuvre = (t, rows)
+                self.search_hold_s = len(rows) * self.dt
+                return self._drive(t, steer, cs)
         u = self._shifted(t)
         solved = False
         cost = self._cost(self._rolled(x0, u, kappa)[0], u)
         guided = None
-        k = round(t / self.guide.substep) if self.guide is not None else 0
         if self.guide is not None and (self.plan is None or self.spec.guide == "feedback"):
             # The law's closed loop over the horizon and a horizon's tail after it: the plan
             # is held only where its prediction, with the law's tail, does better.
@@ -400,6 +434,34 @@ class Planner:
         cs[L.F_U] = KN * float(first[-1])
         if self.brakes:
             cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (KN * float(b) for b in first[1:5])
+        return False
+
+    def _drive(self, t: float, steer: float, cs: np.ndarray) -> bool:
+        """An update inside the search's manoeuvre: at each of its intervals' start its inputs
+        into ``cs``, as its prediction held them (the steering's rate within the same reach);
+        after its end, the law's (True), for the rest of the run."""
+        t0, rows = self.manoeuvre
+        j = (t - t0) / self.dt
+        i = round(j)
+        self.followed += 1
+        if i >= len(rows):
+            self.manoeuvre, self.law_after = None, True
+            self.plan = Plan(t, self._shifted(t))
+            return True
+        if abs(j - i) < 1e-6:
+            reach = self.limits.max_steer_rad / self.dt
+            cs[L.D_U], cs[L.T_U] = steer, t
+            cs[L.RATE] = min(max(float(rows[i, 0]), -reach - steer / self.dt),
+                             reach - steer / self.dt)
+            cs[L.F_U] = float(rows[i, -1])
+            if self.brakes:
+                cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (float(b) for b in rows[i, 1:5])
+        # The plan: the manoeuvre's rest (the QP's units), from which the steering is read.
+        u = np.zeros((self.n, self.n_u))
+        u[:, -1] = self.hold
+        rest = rows[max(0, math.floor(j + 1e-9)):self.n] / np.r_[1.0, [KN] * (self.n_u - 1)]
+        u[:len(rest)] = rest
+        self.plan = Plan(t, np.clip(u, self.u_lo, self.u_hi))
         return False
 
     def _terminal(self, x0: np.ndarray, kappa: float) -> bool:
@@ -543,10 +605,13 @@ class Planner:
 
     def save(self) -> tuple:
         return (self.plan, self.peak, self.fallbacks, self.handed, self.terminal,
-                len(self.solve_s), len(self.qp_s))
+                len(self.solve_s), len(self.qp_s), self.searched, self.search_ms,
+                self.search_hold_s, self.manoeuvre, self.law_after, self.followed)
 
     def restore(self, saved: tuple) -> None:
-        self.plan, self.peak, self.fallbacks, self.handed, self.terminal, solves, qps = saved
+        (self.plan, self.peak, self.fallbacks, self.handed, self.terminal, solves, qps,
+         self.searched, self.search_ms, self.search_hold_s, self.manoeuvre,
+         self.law_after, self.followed) = saved
         del self.solve_s[solves:]
         del self.qp_s[qps:]
 
@@ -554,14 +619,18 @@ class Planner:
         """``mpc_solve_ms_p50``, ``mpc_solve_ms_p99`` (an update's planning, wall time: not
         the same on two machines; the updates inside the terminal band plan nothing and are
         not among them), ``mpc_qp_ms_p50``/``p99`` (a QP's solve), ``mpc_updates`` (all),
-        ``mpc_terminal``, ``mpc_handed`` and ``mpc_fallbacks``."""
+        ``mpc_terminal``, ``mpc_handed``, ``mpc_fallbacks``, and the impact's search's
+        ``mpc_search_ms`` (its wall time) and ``mpc_search_hold_s`` (its manoeuvre's hold, 0:
+        none)."""
         def ms(values: list[float], q: float) -> float:
             return float(np.percentile(1e3 * np.array(values), q)) if values else 0.0
 
         return {"mpc_solve_ms_p50": ms(self.solve_s, 50), "mpc_solve_ms_p99": ms(self.solve_s, 99),
                 "mpc_qp_ms_p50": ms(self.qp_s, 50), "mpc_qp_ms_p99": ms(self.qp_s, 99),
-                "mpc_updates": len(self.solve_s) + self.terminal, "mpc_terminal": self.terminal,
-                "mpc_fallbacks": self.fallbacks, "mpc_handed": self.handed}
+                "mpc_updates": len(self.solve_s) + self.terminal + self.followed,
+                "mpc_terminal": self.terminal,
+                "mpc_fallbacks": self.fallbacks, "mpc_handed": self.handed,
+                "mpc_search_ms": self.search_ms, "mpc_search_hold_s": self.search_hold_s}
 
 
 @lru_cache(maxsize=8)

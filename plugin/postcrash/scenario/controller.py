@@ -73,6 +73,24 @@ class MpcSection(Section):
         0.5, description=(
             "[m/s] The terminal band's speed across the path, |e_y'| "
             "(`terminal_lateral_m`): a car on the path but sliding across it is planned for."))
+    search_s: NonNegative = Field(
+        10.0, description=(
+            "[s] The impact's search: at the first update that plans, manoeuvres (wheel "
+            "brakes, the steering ramped to a side or straight ahead, held "
+            "`search_holds_s`) then the feedback law, each predicted this long; the best is "
+            "driven, then the law, where it beats the law's peak by `search_margin_m`. 0: no "
+            "search."))
+    search_holds_s: tuple[Positive, ...] = Field(
+        (0.1, 0.2, 0.3, 0.5), min_length=1,
+        description="[s] How long the search's manoeuvres hold (each a whole number of `dt_s`).")
+    search_exact: Annotated[int, Field(ge=1)] = Field(
+        3, description=(
+            "[-] The search's best manoeuvres, predicted at the rollouts' coarse step, that are "
+            "predicted again at the run's own sub-step, as the run drives them."))
+    search_margin_m: NonNegative = Field(
+        0.3, description=(
+            "[m] How much lower than the law's alone a manoeuvre's predicted peak |e_y| must "
+            "be for the search to drive it."))
     guide: Literal["feedback", "first", "none"] = Field(
         "feedback", description=(
             "The plan an update may start from besides the last one, shifted: `feedback`, at "

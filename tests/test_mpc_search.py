@@ -1,0 +1,63 @@
+"""The mpc's impact search (``[control.mpc]`` ``search_s``, control/search.py): on a side impact
+the law alone leaves 8.5 m off its path (impact 137 of side_impacts.toml, spun 180° and nearly
+stopped facing backwards), a manoeuvre then the law keeps it within the lane; a search that
+chooses nothing leaves the run as it was without one, bit for bit."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from postcrash.batch.experiment import load_experiment
+from postcrash.runner import run_scenario
+from postcrash.scenario import validate
+
+REPO = Path(__file__).resolve().parents[1]
+ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
+SAMPLE = 137
+
+
+def _impact(kind: str, duration: float = 12.0, **mpc):
+    experiment = load_experiment(ENVELOPE)
+    run = next(r for r in experiment.plan()
+               if r.point.get("control.kind") == kind and r.sample == SAMPLE)
+    _, _, data, _ = experiment.item(run)
+    data["duration"] = duration
+    if mpc:
+        data["control"]["mpc"] = mpc
+    scenario = validate(data, str(ENVELOPE), base=experiment.base_path.parent)
+    return run_scenario(scenario, None, str(ENVELOPE), plot=False)
+
+
+@pytest.fixture(scope="module")
+def feedback():
+    return _impact("feedback").metrics
+
+
+def test_the_search_drives_a_manoeuvre_that_beats_the_law_by_its_margin(feedback):
+    searched = _impact("mpc").metrics
+    assert feedback["peak_lateral_deviation_m"] > 8.0
+    assert searched["mpc_search_hold_s"] > 0.0 and searched["mpc_search_ms"] > 0.0
+    # The manoeuvre then the law, as predicted: at least the margin (0.3 m) below the law's.
+    assert searched["peak_lateral_deviation_m"] < 3.2
+    assert searched["peak_lateral_deviation_m"] <= feedback["peak_lateral_deviation_m"] - 0.3
+    # Every update drove the manoeuvre or the law after it: none planned, none handed over.
+    assert searched["mpc_updates"] == 12 * 20
+    assert searched["mpc_handed"] == searched["mpc_terminal"] == 0
+    without = _impact("mpc", search_s=0.0).metrics
+    assert without["mpc_search_ms"] == 0.0 and without["mpc_search_hold_s"] == 0.0
+    assert without["peak_lateral_deviation_m"] > 8.0
+
+
+def test_a_search_that_chooses_nothing_changes_nothing():
+    none = _impact("mpc", duration=3.0, search_margin_m=100.0)
+    off = _impact("mpc", duration=3.0, search_s=0.0)
+    assert none.metrics["mpc_search_ms"] > 0.0 and none.metrics["mpc_search_hold_s"] == 0.0
+    for name, column in off.trajectory.items():
+        assert np.array_equal(column, none.trajectory[name]), name
+
+
+def test_search_holds_must_be_positive():
+    data = {"control": {"kind": "mpc", "mpc": {"search_holds_s": [0.2, -0.1]}}}
+    with pytest.raises(Exception, match="search_holds_s"):
+        validate(data, "test")
