@@ -372,6 +372,7 @@ class Planner:
                 self.manoeuvre = (t, rows)
                 self.search_hold_s = len(rows) * self.dt
                 return self._drive(t, steer, cs)
+            start = time.perf_counter()  # the search is timed apart (mpc_search_ms)
         u = self._shifted(t)
         solved = False
         cost = self._cost(self._rolled(x0, u, kappa)[0], u)

@@ -80,8 +80,8 @@ class MpcSection(Section):
             "`search_holds_s`) then the feedback law, each predicted this long; the best is "
             "driven, then the law, where it beats the law's peak by `search_margin_m`. 0: no "
             "search."))
-    search_holds_s: tuple[Positive, ...] = Field(
-        (0.1, 0.2, 0.3, 0.5), min_length=1,
+    search_holds_s: list[Positive] = Field(
+        [0.1, 0.2, 0.3, 0.5], min_length=1,
         description="[s] How long the search's manoeuvres hold (each a whole number of `dt_s`).")
     search_exact: Annotated[int, Field(ge=1)] = Field(
         3, description=(
@@ -100,7 +100,9 @@ class MpcSection(Section):
     def spec(self):
         from postcrash.control.mpc import MpcSpec
 
-        return MpcSpec(**self.model_dump())
+        keys = self.model_dump()
+        keys["search_holds_s"] = tuple(keys["search_holds_s"])
+        return MpcSpec(**keys)
 
 
 class ControlSection(Section):
