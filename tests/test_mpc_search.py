@@ -61,3 +61,30 @@ def test_search_holds_must_be_positive():
     data = {"control": {"kind": "mpc", "mpc": {"search_holds_s": [0.2, -0.1]}}}
     with pytest.raises(Exception, match="search_holds_s"):
         validate(data, "test")
+
+
+def test_a_manoeuvre_holds_each_interval_and_ends_after_its_last():
+    """Updated at 20 Hz with 0.1 s intervals, a manoeuvre of two intervals holds four update
+    periods, setting its inputs at each interval's start, whatever its start time's float."""
+    from postcrash.runner import model_takeover
+
+    experiment = load_experiment(ENVELOPE)
+    run = next(r for r in experiment.plan()
+               if r.point.get("control.kind") == "mpc" and r.sample == SAMPLE)
+    _, _, data, _ = experiment.item(run)
+    planner = model_takeover(validate(data, str(ENVELOPE),
+                                      base=experiment.base_path.parent)).planner
+    rows = np.zeros((2, planner.n_u))
+    rows[:, 0] = [0.1, -0.2]
+    for t0 in (0.0, 0.05, 0.35, 1.15):
+        planner.manoeuvre, planner.law_after = (t0, rows), False
+        cs = np.zeros(16)
+        driven = []
+        for m in range(5):
+            t = t0 + m * planner.period
+            cs[2] = -1.0  # T_U: set at an interval's start only
+            handed = planner._drive(t, 0.0, cs)
+            driven.append((handed, cs[2] == t))
+        assert driven == [(False, True), (False, False), (False, True), (False, False),
+                          (True, False)], t0
+        assert planner.law_after and planner.manoeuvre is None

@@ -442,14 +442,14 @@ class Planner:
         into ``cs``, as its prediction held them (the steering's rate within the same reach);
         after its end, the law's (True), for the rest of the run."""
         t0, rows = self.manoeuvre
-        j = (t - t0) / self.dt
-        i = round(j)
+        j = (t - t0) / self.dt  # intervals since its start (an update period may be a part)
+        i = math.floor(j + 1e-6)
         self.followed += 1
         if i >= len(rows):
             self.manoeuvre, self.law_after = None, True
             self.plan = Plan(t, self._shifted(t))
             return True
-        if abs(j - i) < 1e-6:
+        if j - i < 1e-6:  # an interval's start
             reach = self.limits.max_steer_rad / self.dt
             cs[L.D_U], cs[L.T_U] = steer, t
             cs[L.RATE] = min(max(float(rows[i, 0]), -reach - steer / self.dt),
@@ -460,7 +460,7 @@ class Planner:
         # The plan: the manoeuvre's rest (the QP's units), from which the steering is read.
         u = np.zeros((self.n, self.n_u))
         u[:, -1] = self.hold
-        rest = rows[max(0, math.floor(j + 1e-9)):self.n] / np.r_[1.0, [KN] * (self.n_u - 1)]
+        rest = rows[i:i + self.n] / np.r_[1.0, [KN] * (self.n_u - 1)]
         u[:len(rest)] = rest
         self.plan = Plan(t, np.clip(u, self.u_lo, self.u_hi))
         return False
