@@ -3,6 +3,7 @@
 median of the mpc's peak over the feedback's and over the oracle's.
 
     python scripts/bench_mpc.py --impacts 200 --workers 2 --set iterations=2
+    python scripts/bench_mpc.py --samples 73,137 --seed-oracle DIR --hold-oracle 0.3
 
 The oracle's records are those of scripts/docs_figures.py (docs/figures/side_impacts_oracle.jsonl,
 made by scripts/bench_optimal.py); impacts without one are left out of the oracle's columns.
@@ -27,13 +28,13 @@ REPO = Path(__file__).resolve().parent.parent
 ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
 
 
-def _run(job: tuple[int, str, dict, Path | None]) -> tuple[int, str, dict]:
+def _run(job: tuple[int, str, dict, Path | None, float]) -> tuple[int, str, dict]:
     from postcrash.batch.experiment import load_experiment
     from postcrash.control import mpc
     from postcrash.runner import run_scenario
     from postcrash.scenario import validate
 
-    sample, kind, keys, seeds = job
+    sample, kind, keys, seeds, hold = job
     experiment = load_experiment(ENVELOPE)
 
     def item(kind):
@@ -43,11 +44,12 @@ def _run(job: tuple[int, str, dict, Path | None]) -> tuple[int, str, dict]:
 
     _, _, data, _ = item(kind)
     if kind == "mpc":
-        data["control"]["mpc"] = keys
+        # Seeded, the first update starts from the oracle's plan, not the impact's search.
+        data["control"]["mpc"] = {"search_s": 0.0, **keys} if seeds else keys
     update = mpc.Planner.update
     optimum = seeds / f"{item('feedback')[1]}.parquet" if seeds and kind == "mpc" else None
     if optimum is not None and optimum.exists():
-        mpc.Planner.update = _seeded(update, pq.read_table(optimum).to_pydict())
+        mpc.Planner.update = _seeded(update, pq.read_table(optimum).to_pydict(), hold)
     try:
         with tempfile.TemporaryDirectory() as folder:
             metrics = run_scenario(validate(data, str(ENVELOPE),
@@ -59,24 +61,33 @@ def _run(job: tuple[int, str, dict, Path | None]) -> tuple[int, str, dict]:
     return sample, kind, metrics
 
 
-def _seeded(update, optimum: dict):
+def _seeded(update, optimum: dict, hold: float):
     """``Planner.update`` whose first update starts from the oracle's plan (its steering's
     rate, wheel brakes and force over the horizon, from its trajectory) as the last plan,
-    shifted: the bound on what a better first plan would give."""
+    shifted: the bound on what a better first plan would give. With ``hold`` (s), the oracle's
+    inputs are driven that long, as the impact's search drives its manoeuvre, then the law."""
     from postcrash.control import mpc
     from postcrash.optimal import BRAKE_COLUMNS
 
     t_o = np.array(optimum["t"])
 
+    def inputs(self, t, n):  # the oracle's, interval by interval, in N
+        ts = t + np.arange(n + 1) * self.dt
+        mid = ts[:-1] + self.dt / 2
+        columns = [np.diff(np.interp(ts, t_o, optimum["steer"])) / self.dt]
+        if self.brakes:
+            columns += [np.interp(mid, t_o, optimum[c]) for c in BRAKE_COLUMNS]
+        columns.append(np.interp(mid, t_o, optimum["force"]))
+        return np.stack(columns, 1)
+
     def seeded(self, t, state, cs):
-        if self.plan is None:
-            ts = t + np.arange(self.n + 1) * self.dt
-            mid = ts[:-1] + self.dt / 2
-            columns = [np.diff(np.interp(ts, t_o, optimum["steer"])) / self.dt]
-            if self.brakes:
-                columns += [np.interp(mid, t_o, optimum[c]) / mpc.KN for c in BRAKE_COLUMNS]
-            columns.append(np.interp(mid, t_o, optimum["force"]) / mpc.KN)
-            self.plan = mpc.Plan(t, np.clip(np.stack(columns, 1), self.u_lo, self.u_hi))
+        if self.plan is None and not self.searched:
+            u = inputs(self, t, self.n)
+            u[:, 1:] /= mpc.KN
+            self.plan = mpc.Plan(t, np.clip(u, self.u_lo, self.u_hi))
+            if hold > 0.0:
+                self.searched = True
+                self.manoeuvre = (t, inputs(self, t, max(1, round(hold / self.dt))))
         return update(self, t, state, cs)
 
     return seeded
@@ -91,11 +102,16 @@ def _value(text: str):
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--impacts", type=int, default=20)
+    parser.add_argument("--impacts", type=int, default=20, help="the first N side impacts")
+    parser.add_argument("--samples", type=lambda text: [int(v) for v in text.split(",")],
+                        metavar="I,J,...", help="these impacts instead, each one's peaks shown")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--seed-oracle", type=Path, metavar="DIR",
                         help="start the mpc's first update from the oracle's plan, where DIR "
                              "(bench_optimal.py --trajectories) has it")
+    parser.add_argument("--hold-oracle", type=float, default=0.0, metavar="S",
+                        help="with --seed-oracle: drive the oracle's inputs for S seconds, "
+                             "then the feedback law")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a [control.mpc] key, e.g. iterations=2")
     args = parser.parse_args()
@@ -105,26 +121,40 @@ def main() -> int:
         if not sep:
             parser.error(f"--set {item}: expected KEY=VALUE")
         keys[key] = _value(value)
-    jobs = [(s, kind, keys, args.seed_oracle) for s in range(args.impacts)
+    if args.hold_oracle and not args.seed_oracle:
+        parser.error("--hold-oracle needs --seed-oracle")
+    samples = args.samples or list(range(args.impacts))
+    n = max(samples) + 1
+    jobs = [(s, kind, keys, args.seed_oracle, args.hold_oracle) for s in samples
             for kind in ("feedback", "mpc")]
-    peaks: dict[str, np.ndarray] = {k: np.full(args.impacts, np.nan) for k in ("feedback", "mpc")}
+    peaks: dict[str, np.ndarray] = {k: np.full(n, np.nan) for k in ("feedback", "mpc")}
     updates = []
-    seeded = np.zeros(args.impacts, dtype=bool)
+    seeded = np.zeros(n, dtype=bool)
     start = time.perf_counter()
     with Pool(args.workers) as pool:
         for sample, kind, metrics in pool.imap_unordered(_run, jobs):
             peaks[kind][sample] = metrics["peak_lateral_deviation_m"]
             if kind == "mpc":
-                updates.append(metrics["mpc_solve_ms_p50"])
+                if metrics["mpc_solve_ms_p50"] > 0.0:  # (a run the search drove plans none)
+                    updates.append(metrics["mpc_solve_ms_p50"])
                 seeded[sample] = metrics["seeded"]
-    oracle = oracle_peaks(args.impacts)
-    fb, mpc = peaks["feedback"], peaks["mpc"]
-    print(f"[control.mpc] {keys or 'defaults'}: {args.impacts} impacts in "
+    ran = np.zeros(n, dtype=bool)
+    ran[samples] = True
+    oracle = oracle_peaks(n)
+    oracle[~ran] = np.nan
+    fb, mpc = peaks["feedback"][ran], peaks["mpc"][ran]
+    print(f"[control.mpc] {keys or 'defaults'}: {len(samples)} impacts in "
           f"{time.perf_counter() - start:.0f} s")
+    if args.samples:
+        for s in samples:
+            print(f"  impact {s}: feedback {peaks['feedback'][s]:.3f} m, mpc "
+                  f"{peaks['mpc'][s]:.3f} m, the oracle {oracle[s]:.3f} m")
     print(f"  within {LANE_M:g} m: feedback {np.mean(fb <= LANE_M):.1%}, mpc "
           f"{np.mean(mpc <= LANE_M):.1%}; median peak {np.median(fb):.3f} / {np.median(mpc):.3f} "
           f"m; mpc over feedback, median {np.median(mpc / fb):.3f}; an update's median "
-          f"{np.median(updates):.2f} ms")
+          f"{np.median(updates) if updates else 0.0:.2f} ms")
+    mpc = peaks["mpc"]
+    fb = peaks["feedback"]
     have = np.isfinite(oracle)
     if have.any():
         print(f"  on the {have.sum()} with the oracle's record: oracle within {LANE_M:g} m "
