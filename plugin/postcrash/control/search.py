@@ -54,7 +54,7 @@ def manoeuvres(planner, intervals: tuple[int, ...], steer: float) -> list[np.nda
                     front, rear = lim.wheel_brake_n
                     rows[:, 1:5] = np.multiply(brakes, (front, front, rear, rear))
                 # Against the brakes no tractive force; otherwise the holding force.
-                rows[:, -1] = 0.0 if any(brakes) else planner.hold * 1000.0
+                rows[:, -1] = 0.0 if any(brakes) else planner.hold * 1000.0  # (kN in the QP)
                 out.append(rows)
     return out
 
