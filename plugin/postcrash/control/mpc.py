@@ -342,7 +342,6 @@ class Planner:
         if self.manoeuvre is not None:  # the search's manoeuvre, then the law, as predicted
             return self._drive(t, steer, cs)
         if self.law_after:
-            self.plan = Plan(t, self._shifted(t))
             self.followed += 1
             return True
         start = time.perf_counter()
@@ -371,6 +370,8 @@ class Planner:
             if rows is not None:
                 self.manoeuvre = (t, rows)
                 self.search_hold_s = len(rows) * self.dt
+                # No plan is made after it: the plan only says that the steering is in cs.
+                self.plan = Plan(t, self._shifted(t))
                 return self._drive(t, steer, cs)
             start = time.perf_counter()  # the search is timed apart (mpc_search_ms)
         u = self._shifted(t)
@@ -447,7 +448,6 @@ class Planner:
         self.followed += 1
         if i >= len(rows):
             self.manoeuvre, self.law_after = None, True
-            self.plan = Plan(t, self._shifted(t))
             return True
         if j - i < 1e-6:  # an interval's start
             reach = self.limits.max_steer_rad / self.dt
@@ -457,12 +457,6 @@ class Planner:
             cs[L.F_U] = float(rows[i, -1])
             if self.brakes:
                 cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (float(b) for b in rows[i, 1:5])
-        # The plan: the manoeuvre's rest (the QP's units), from which the steering is read.
-        u = np.zeros((self.n, self.n_u))
-        u[:, -1] = self.hold
-        rest = rows[i:i + self.n] / np.r_[1.0, [KN] * (self.n_u - 1)]
-        u[:len(rest)] = rest
-        self.plan = Plan(t, np.clip(u, self.u_lo, self.u_hi))
         return False
 
     def _terminal(self, x0: np.ndarray, kappa: float) -> bool:
