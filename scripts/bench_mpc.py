@@ -4,6 +4,7 @@ median of the mpc's peak over the feedback's and over the oracle's.
 
     python scripts/bench_mpc.py --impacts 200 --workers 2 --set iterations=2
     python scripts/bench_mpc.py --samples 73,137 --seed-oracle DIR --hold-oracle 0.3
+    python scripts/bench_mpc.py --impacts 200 --workers 2 --peaks peaks.json
 
 The oracle's records are those of scripts/docs_figures.py (docs/figures/side_impacts_oracle.jsonl,
 made by scripts/bench_optimal.py); impacts without one are left out of the oracle's columns.
@@ -114,6 +115,8 @@ def main() -> int:
                              "then the feedback law")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a [control.mpc] key, e.g. iterations=2")
+    parser.add_argument("--peaks", type=Path, metavar="FILE",
+                        help="write each impact's peaks (feedback, mpc, the oracle) as JSON")
     args = parser.parse_args()
     keys = {}
     for item in args.set:
@@ -136,7 +139,8 @@ def main() -> int:
             peaks[kind][sample] = metrics["peak_lateral_deviation_m"]
             if kind == "mpc":
                 if metrics["mpc_solve_ms_p50"] > 0.0:  # (a run the search drove plans none)
-                    updates.append(metrics["mpc_solve_ms_p50"])
+                    updates.append([metrics[f"mpc_{w}_ms_{q}"] for w in ("solve", "qp")
+                                    for q in ("p50", "p99")])
                 seeded[sample] = metrics["seeded"]
     ran = np.zeros(n, dtype=bool)
     ran[samples] = True
@@ -151,8 +155,11 @@ def main() -> int:
                   f"{peaks['mpc'][s]:.3f} m, the oracle {oracle[s]:.3f} m")
     print(f"  within {LANE_M:g} m: feedback {np.mean(fb <= LANE_M):.1%}, mpc "
           f"{np.mean(mpc <= LANE_M):.1%}; median peak {np.median(fb):.3f} / {np.median(mpc):.3f} "
-          f"m; mpc over feedback, median {np.median(mpc / fb):.3f}; an update's median "
-          f"{np.median(updates) if updates else 0.0:.2f} ms")
+          f"m; mpc over feedback, median {np.median(mpc / fb):.3f}")
+    if updates:  # the medians over the runs that planned of each run's p50 and p99
+        update, update_99, qp, qp_99 = np.median(updates, axis=0)
+        print(f"  an update's median {update:.2f} ms (p99 {update_99:.2f}), a QP's {qp:.2f} ms "
+              f"(p99 {qp_99:.2f}), over {len(updates)} runs that planned")
     mpc = peaks["mpc"]
     fb = peaks["feedback"]
     have = np.isfinite(oracle)
@@ -160,6 +167,10 @@ def main() -> int:
         print(f"  on the {have.sum()} with the oracle's record: oracle within {LANE_M:g} m "
               f"{np.mean(oracle[have] <= LANE_M):.1%}, mpc {np.mean(mpc[have] <= LANE_M):.1%}; "
               f"mpc over the oracle, median {np.median(mpc[have] / oracle[have]):.3f}")
+    if args.peaks:
+        columns = {name: [None if np.isnan(v) else float(v) for v in values[samples]]
+                   for name, values in (("feedback", fb), ("mpc", mpc), ("oracle", oracle))}
+        args.peaks.write_text(json.dumps({"samples": samples, **columns}))
     if seeded.any():
         both = seeded & have
         print(f"  seeded with the oracle's plan: {seeded.sum()} impacts, mpc within "

@@ -18,7 +18,7 @@ update, from the measured state and the steering the actuator holds:
    ``peak_weight``·P plus the return to the path (e_y, e_ψ, wz to zero, the speed to the
    impact's) and the inputs' squares;
 4. up to ``iterations`` such QPs about each new plan (sequential QP; ``first_iterations`` at
-   the first update), each step tried on the nonlinear rollout and halved, twice at most,
+   the first update), each step tried on the nonlinear rollout and halved, five times at most,
    where that does not find it cheaper.
 
 States x = (e_y, e_ψ, vx, vy, wz, δ) on the path's frame, inputs u = (δ', B_fl, B_fr, B_rl,
@@ -63,6 +63,12 @@ RK4_STEPS = 2  # RK4 steps an interval of the plan's rollout
 # RK4 steps an interval of its linearisation: one halves its cost (1.23 → 0.67 ms) and
 # leaves the plan as good (the line search and the base judge a step on the rollout).
 JACOBIAN_RK4_STEPS = 1
+# A QP's step, tried on the nonlinear rollout, is halved this often at most where the rollout
+# does not find it cheaper. Measured on the first 200 side impacts (peak_weight 1000): twice,
+# 87.0 % within 3.2 m, the peak over the oracle's 1.115 at the median; five times, 87.5 %,
+# 1.110; eight times, 87.0 %, 1.114.
+LINE_SEARCH_HALVINGS = 5
+LINE_SEARCH_STEPS = tuple(0.5 ** i for i in range(LINE_SEARCH_HALVINGS + 1))
 
 
 @dataclass(frozen=True)
@@ -395,10 +401,10 @@ class Planner:
             if du is None:
                 break
             solved = True
-            # A step the nonlinear rollout does not find better is halved (twice at most):
+            # A step the nonlinear rollout does not find better is halved (LINE_SEARCH_HALVINGS):
             # the QP's model holds near its plan only.
             kappa = self._curvature(float(station[0]), ds)
-            for step in (1.0, 0.5, 0.25):
+            for step in LINE_SEARCH_STEPS:
                 trial = np.clip(u + step * du, self.u_lo, self.u_hi)
                 moved, moved_ds = self._rolled(x0, trial, kappa)
                 trial_cost = self._cost(moved, trial)

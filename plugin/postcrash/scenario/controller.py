@@ -25,7 +25,7 @@ class MpcSection(Section):
             "[s] An interval of the plan (a whole number of update periods); none: the update "
             "period, 1 / `rate_hz`."))
     peak_weight: NonNegative = Field(
-        200.0, description="[1/m] The cost of the peak |e_y| over the past and the horizon.")
+        1000.0, description="[1/m] The cost of the peak |e_y| over the past and the horizon.")
     lateral_weight: NonNegative = Field(
         4.0, description="[1/(m²·s)] The cost of e_y², per second of the horizon.")
     heading_weight: NonNegative = Field(
