@@ -39,7 +39,7 @@ class MpcSection(Section):
     terminal_factor: NonNegative = Field(
         10.0, description="[s] The horizon's last state weighs this many seconds more.")
     iterations: Annotated[int, Field(ge=1)] = Field(
-        1, description="[-] QPs an update at most, each linearised about the last one's plan.")
+        4, description="[-] QPs an update at most, each linearised about the last one's plan.")
     tolerance: NonNegative = Field(
         0.01, description=(
             "[-] An update's QPs end where one moves no input by this share of its limit."))
