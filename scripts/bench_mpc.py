@@ -46,6 +46,10 @@ def _run(job: tuple[int, str, dict, Path | None, float]) -> tuple[int, str, dict
     _, _, data, _ = item(kind)
     if kind == "mpc":
         # Seeded, the first update starts from the oracle's plan, not the impact's search.
+        # A key "control.K" is [control]'s own (rate_hz), the others [control.mpc]'s.
+        own = {k.removeprefix("control."): v for k, v in keys.items() if k.startswith("control.")}
+        keys = {k: v for k, v in keys.items() if not k.startswith("control.")}
+        data["control"].update(own)
         data["control"]["mpc"] = {"search_s": 0.0, **keys} if seeds else keys
     update = mpc.Planner.update
     optimum = seeds / f"{item('feedback')[1]}.parquet" if seeds and kind == "mpc" else None
@@ -114,7 +118,7 @@ def main() -> int:
                         help="with --seed-oracle: drive the oracle's inputs for S seconds, "
                              "then the feedback law")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="a [control.mpc] key, e.g. iterations=2")
+                        help="a [control.mpc] key, e.g. iterations=2, or control.rate_hz=10")
     parser.add_argument("--peaks", type=Path, metavar="FILE",
                         help="write each impact's peaks (feedback, mpc, the oracle) as JSON")
     args = parser.parse_args()

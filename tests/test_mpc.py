@@ -40,7 +40,7 @@ def test_an_mpc_run_is_the_same_twice_and_within_its_limits(tmp_path):
     assert {k: v for k, v in first.metrics.items() if k not in timing} == \
         {k: v for k, v in second.metrics.items() if k not in timing}
     m = first.metrics
-    assert m["mpc_updates"] == 60  # 3 s at 20 Hz
+    assert m["mpc_updates"] == 30  # 3 s at 10 Hz
     assert m["mpc_fallbacks"] == 0
     assert m["mpc_qp_ms_p50"] > 0.0
     tr = first.trajectory
@@ -84,7 +84,7 @@ seed = 3
         data["control"] = {**data["control"], "kind": "mpc"}
         single = _run(data, tmp_path / row["run_id"]).metrics
         assert row["peak_lateral_deviation_m"] == single["peak_lateral_deviation_m"]
-        assert row["mpc_updates"] == single["mpc_updates"] == 60
+        assert row["mpc_updates"] == single["mpc_updates"] == 30
         assert row["mpc_fallbacks"] == single["mpc_fallbacks"]
     assert all(r["mpc_updates"] is None for r in rows if r["control.kind"] == "feedback")
     # On two processes (the mpc's runs in a pool after the kernel's) and on a local Dask
@@ -153,7 +153,7 @@ def test_a_period_handed_over_is_the_feedback_laws_own_bit_for_bit(tmp_path):
     feedback = _run(data, tmp_path / "feedback")
     handed = _run(_side(mpc={"base_below_mps": 1000.0}), tmp_path / "handed")
     m = handed.metrics
-    assert m["mpc_handed"] + m["mpc_terminal"] == m["mpc_updates"] == 60
+    assert m["mpc_handed"] + m["mpc_terminal"] == m["mpc_updates"] == 30
     for name, column in feedback.trajectory.items():
         assert np.array_equal(column, handed.trajectory[name]), name
 

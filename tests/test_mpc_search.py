@@ -1,8 +1,11 @@
 """The mpc's impact search (``[control.mpc]`` ``search_s``, control/search.py): on a side impact
 the law alone leaves 8.5 m off its path (impact 137 of side_impacts.toml, spun 180° and nearly
 stopped facing backwards), a manoeuvre then the law keeps it within the lane; a search that
-chooses nothing leaves the run as it was without one, bit for bit."""
+chooses nothing leaves the run as it was without one, bit for bit; after the manoeuvre the
+planner drives (``after_search``), or the law."""
 
+import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -35,15 +38,23 @@ def feedback():
 
 
 def test_the_search_drives_a_manoeuvre_that_beats_the_law_by_its_margin(feedback):
-    searched = _impact("mpc").metrics
+    searched = _impact("mpc", after_search="law").metrics
     assert feedback["peak_lateral_deviation_m"] > 8.0
     assert searched["mpc_search_hold_s"] > 0.0 and searched["mpc_search_ms"] > 0.0
     # The manoeuvre then the law, as predicted: at least the margin (0.3 m) below the law's.
     assert searched["peak_lateral_deviation_m"] < 3.2
     assert searched["peak_lateral_deviation_m"] <= feedback["peak_lateral_deviation_m"] - 0.3
     # Every update drove the manoeuvre or the law after it: none planned, none handed over.
-    assert searched["mpc_updates"] == 12 * 20
+    assert searched["mpc_updates"] == 12 * 10
     assert searched["mpc_handed"] == searched["mpc_terminal"] == 0
+    assert searched["mpc_solve_ms_p50"] == 0.0
+    # By default the planner takes over at the manoeuvre's end: the same manoeuvre, then
+    # updates that plan (timed), hand over or sit in the terminal band.
+    planned = _impact("mpc").metrics
+    assert planned["mpc_search_hold_s"] == searched["mpc_search_hold_s"]
+    assert planned["mpc_solve_ms_p50"] > 0.0
+    assert planned["mpc_handed"] + planned["mpc_terminal"] > 0
+    assert planned["peak_lateral_deviation_m"] < 3.2
     without = _impact("mpc", search_s=0.0).metrics
     assert without["mpc_search_ms"] == 0.0 and without["mpc_search_hold_s"] == 0.0
     assert without["peak_lateral_deviation_m"] > 8.0
@@ -72,19 +83,21 @@ def test_a_manoeuvre_holds_each_interval_and_ends_after_its_last():
     run = next(r for r in experiment.plan()
                if r.point.get("control.kind") == "mpc" and r.sample == SAMPLE)
     _, _, data, _ = experiment.item(run)
+    data["control"]["rate_hz"] = 20.0
     planner = model_takeover(validate(data, str(ENVELOPE),
                                       base=experiment.base_path.parent)).planner
     rows = np.zeros((2, planner.n_u))
     rows[:, 0] = [0.1, -0.2]
-    for t0 in (0.0, 0.05, 0.35, 1.15):
+    for after, t0 in itertools.product(("plan", "law"), (0.0, 0.05, 0.35, 1.15)):
+        planner.spec = dataclasses.replace(planner.spec, after_search=after)
         planner.manoeuvre, planner.law_after = (t0, rows), False
         cs = np.zeros(16)
         driven = []
         for m in range(5):
             t = t0 + m * planner.period
             cs[2] = -1.0  # T_U: set at an interval's start only
-            handed = planner._drive(t, 0.0, cs)
-            driven.append((handed, cs[2] == t))
+            on = planner._manoeuvre_on(t)
+            driven.append((on and planner._drive(t, 0.0, cs), cs[2] == t) if on else None)
         assert driven == [(False, True), (False, False), (False, True), (False, False),
-                          (True, False)], t0
-        assert planner.law_after and planner.manoeuvre is None
+                          None], t0
+        assert planner.manoeuvre is None and planner.law_after == (after == "law")

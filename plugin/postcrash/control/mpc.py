@@ -2,8 +2,8 @@
 (§3.11) solved again at every update over a finite horizon, as a QP.
 
 At the first update that plans, the impact's search (``control.search``, ``search_s``) may
-choose an open-loop manoeuvre, then the feedback law, for the whole run instead: a spun car's
-first tenths of a second decide more than a horizon of 2.5 s sees. Otherwise, and at each
+choose an open-loop manoeuvre to drive first: a spun car's first tenths of a second decide
+more than a horizon of 2.5 s sees. After it (``after_search``), and otherwise at each
 update, from the measured state and the steering the actuator holds:
 
 1. the last plan's inputs, shifted to start now (the first update: the steering held, no
@@ -103,6 +103,7 @@ class MpcSpec:
     search_holds_s: tuple[float, ...] = (0.1, 0.2, 0.3, 0.5)  # s
     search_exact: int = 3
     search_margin_m: float = 0.3  # m
+    after_search: str = "plan"  # "plan" | "law": what drives after the search's manoeuvre
 
 
 @lru_cache(maxsize=16)
@@ -296,8 +297,8 @@ class Planner:
         self.searched = False  # the impact's search made (control.search)
         self.search_ms = 0.0  # its wall time
         self.search_hold_s = 0.0  # how long the manoeuvre it chose holds (0: none)
-        # The manoeuvre it chose: (its start, its inputs interval by interval); the law drives
-        # after it (``law_after``).
+        # The manoeuvre it chose: (its start, its inputs interval by interval); after it the
+        # planner, or the law (``law_after``: ``after_search = "law"``).
         self.manoeuvre: tuple[float, np.ndarray] | None = None
         self.law_after = False
         self.followed = 0  # updates that drove the manoeuvre, or the law after it
@@ -345,7 +346,7 @@ class Planner:
         steer = min(max(steer, -self.limits.max_steer_rad), self.limits.max_steer_rad)
         x0 = np.array([e_y[0], wrap_angle(e_psi[0]), vx, vy, wz, steer])
         self.peak = max(self.peak, abs(float(e_y[0])))
-        if self.manoeuvre is not None:  # the search's manoeuvre, then the law, as predicted
+        if self.manoeuvre is not None and self._manoeuvre_on(t):  # the search's manoeuvre
             return self._drive(t, steer, cs)
         if self.law_after:
             self.followed += 1
@@ -381,7 +382,6 @@ class Planner:
                 return self._drive(t, steer, cs)
             start = time.perf_counter()  # the search is timed apart (mpc_search_ms)
         u = self._shifted(t)
-        solved = False
         cost = self._cost(self._rolled(x0, u, kappa)[0], u)
         guided = None
         if self.guide is not None and (self.plan is None or self.spec.guide == "feedback"):
@@ -394,29 +394,7 @@ class Planner:
             guided_cost = self._cost(self._rolled(x0, guided, kappa)[0], guided)
             if guided_cost < cost or self.plan is None:
                 u, cost = guided, guided_cost
-        xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
-        iterations = self.spec.first_iterations if self.plan is None else self.spec.iterations
-        for it in range(iterations):
-            du = self._solve(xs, u, a_blocks, b_blocks)
-            if du is None:
-                break
-            solved = True
-            # A step the nonlinear rollout does not find better is halved (LINE_SEARCH_HALVINGS):
-            # the QP's model holds near its plan only.
-            kappa = self._curvature(float(station[0]), ds)
-            for step in LINE_SEARCH_STEPS:
-                trial = np.clip(u + step * du, self.u_lo, self.u_hi)
-                moved, moved_ds = self._rolled(x0, trial, kappa)
-                trial_cost = self._cost(moved, trial)
-                if trial_cost < cost:
-                    break
-            else:
-                break  # no step improves the plan: it stands
-            u, cost, ds = trial, trial_cost, moved_ds
-            if np.max(np.abs(step * du) / self.u_scale) < self.spec.tolerance:
-                break  # the plan moved by less than the tolerance: converged
-            if it + 1 < iterations:  # another QP: about the new plan
-                xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
+        u, cost, solved = self._iterate(x0, u, kappa, station, cost)
         if not solved:
             self.fallbacks += 1
         if guided is not None:
@@ -444,17 +422,53 @@ class Planner:
             cs[L.B_FL], cs[L.B_FR], cs[L.B_RL], cs[L.B_RR] = (KN * float(b) for b in first[1:5])
         return False
 
+    def _iterate(self, x0, u, kappa, station, cost):
+        """(the plan, its cost, whether a QP solved) of up to ``iterations`` QPs from inputs
+        u of cost ``cost`` (``first_iterations`` at the first update), each about the last
+        one's plan."""
+        xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
+        iterations = self.spec.first_iterations if self.plan is None else self.spec.iterations
+        solved = False
+        for it in range(iterations):
+            du = self._solve(xs, u, a_blocks, b_blocks)
+            if du is None:
+                break
+            solved = True
+            # A step the nonlinear rollout does not find better is halved (LINE_SEARCH_HALVINGS):
+            # the QP's model holds near its plan only.
+            kappa = self._curvature(float(station[0]), ds)
+            for step in LINE_SEARCH_STEPS:
+                trial = np.clip(u + step * du, self.u_lo, self.u_hi)
+                moved, moved_ds = self._rolled(x0, trial, kappa)
+                trial_cost = self._cost(moved, trial)
+                if trial_cost < cost:
+                    break
+            else:
+                break  # no step improves the plan: it stands
+            u, cost, ds = trial, trial_cost, moved_ds
+            if np.max(np.abs(step * du) / self.u_scale) < self.spec.tolerance:
+                break  # the plan moved by less than the tolerance: converged
+            if it + 1 < iterations:  # another QP: about the new plan
+                xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
+        return u, cost, solved
+
+    def _manoeuvre_on(self, t: float) -> bool:
+        """Whether the search's manoeuvre still drives at t; at its end, ``after_search``
+        says what drives from then on: the planner, or the law for the rest of the run."""
+        t0, rows = self.manoeuvre
+        if (t - t0) / self.dt + 1e-6 < len(rows):
+            return True
+        self.manoeuvre = None
+        self.law_after = self.spec.after_search == "law"
+        return False
+
     def _drive(self, t: float, steer: float, cs: np.ndarray) -> bool:
         """An update inside the search's manoeuvre: at each of its intervals' start its inputs
-        into ``cs``, as its prediction held them (the steering's rate within the same reach);
-        after its end, the law's (True), for the rest of the run."""
+        into ``cs``, as its prediction held them (the steering's rate within the same reach)."""
         t0, rows = self.manoeuvre
         j = (t - t0) / self.dt  # intervals since its start (an update period may be a part)
         i = math.floor(j + 1e-6)
         self.followed += 1
-        if i >= len(rows):
-            self.manoeuvre, self.law_after = None, True
-            return True
         if j - i < 1e-6:  # an interval's start
             reach = self.limits.max_steer_rad / self.dt
             cs[L.D_U], cs[L.T_U] = steer, t

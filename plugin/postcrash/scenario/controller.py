@@ -78,8 +78,8 @@ class MpcSection(Section):
             "[s] The impact's search: at the first update that plans, manoeuvres (wheel "
             "brakes, the steering ramped to a side or straight ahead, held "
             "`search_holds_s`) then the feedback law, each predicted this long; the best is "
-            "driven, then the law, where it beats the law's peak by `search_margin_m`. 0: no "
-            "search."))
+            "driven where it beats the law's peak by `search_margin_m`, then what "
+            "`after_search` says. 0: no search."))
     search_holds_s: list[Positive] = Field(
         [0.1, 0.2, 0.3, 0.5], min_length=1,
         description="[s] How long the search's manoeuvres hold (each a whole number of `dt_s`).")
@@ -91,6 +91,10 @@ class MpcSection(Section):
         0.3, description=(
             "[m] How much lower than the law's alone a manoeuvre's predicted peak |e_y| must "
             "be for the search to drive it."))
+    after_search: Literal["plan", "law"] = Field(
+        "plan", description=(
+            "What drives after the search's manoeuvre: `plan`, the planner, as at any update; "
+            "`law`, the feedback law for the rest of the run, as the search predicted it."))
     guide: Literal["feedback", "first", "none"] = Field(
         "feedback", description=(
             "The plan an update may start from besides the last one, shifted: `feedback`, at "
@@ -144,7 +148,7 @@ class ControlSection(Section):
             'curvature (zero on a straight path).'))
     rate_hz: Positive = Field(
         100.0, description=(
-            '[Hz] Closed-loop update rate (a whole number of sub-steps); `mpc`: default 20.'))
+            '[Hz] Closed-loop update rate (a whole number of sub-steps); `mpc`: default 10.'))
     max_steer_rad: Positive = Field(
         0.5, description='[rad] Feedback: the steering angle it commands at most.')
     max_steer_rate_rad_s: Positive = Field(
@@ -179,9 +183,9 @@ class ControlSection(Section):
     @model_validator(mode="before")
     @classmethod
     def _mpc_rate(cls, data):
-        """The MPC's update rate: 20 Hz unless given."""
+        """The MPC's update rate: 10 Hz unless given."""
         if isinstance(data, dict) and data.get("kind") == "mpc" and "rate_hz" not in data:
-            return {**data, "rate_hz": 20.0}
+            return {**data, "rate_hz": 10.0}
         return data
 
     @model_validator(mode="after")
