@@ -169,12 +169,12 @@ def test_an_impact_past_the_episode_is_exit_2_before_anything_runs(tmp_path):
 
 
 def test_run_drives_the_mpc_kind_in_highway_env(tmp_path):
-    """``control.kind = "mpc"`` in highway-env: the planner at 20 Hz over the 20 s, and it
+    """``control.kind = "mpc"`` in highway-env: the planner at 10 Hz over the 20 s, and it
     recovers the ego of highway_case1 (the contacts off, as above)."""
     r = run_cli("run", SCENARIOS / "highway_case1.toml", "-o", tmp_path / "run", "--set",
                 "contacts.enabled=false", "--set", "control.kind=mpc")
     assert r.returncode == 0, r.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert metrics["mpc_updates"] == 400 and metrics["mpc_fallbacks"] == 0
+    assert metrics["mpc_updates"] == 200 and metrics["mpc_fallbacks"] == 0
     assert metrics["recovered"] is True and metrics["back_in_original_lane"] is True
     assert metrics["peak_lateral_deviation_m"] < 3.2

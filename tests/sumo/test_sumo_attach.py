@@ -287,14 +287,14 @@ def test_with_no_substep_attach_takes_the_longest_that_fits_the_step(side_by_sid
 
 
 def test_attach_drives_the_mpc_kind(libsumo_sim):
-    """``control.kind = "mpc"`` on a user's own loop: the planner updates at its rate (20 Hz,
-    3 s: 60), within the steering's limits, and drives otherwise than the feedback law."""
+    """``control.kind = "mpc"`` on a user's own loop: the planner updates at its rate (10 Hz,
+    3 s: 30), within the steering's limits, and drives otherwise than the feedback law."""
     mpc = postcrash.sumo.attach(libsumo_sim, "ego", 5.0, duration=3.0,
                                 collision={"vy0": -2.0, "wz0": 0.3}, control={"kind": "mpc"})
     step_until(libsumo_sim, [mpc])
     m = mpc.metrics()
-    assert m["mpc_updates"] == 60 and m["mpc_fallbacks"] == 0
-    assert 0 <= m["mpc_handed"] < 60  # some periods the plan's
+    assert m["mpc_updates"] == 30 and m["mpc_fallbacks"] == 0
+    assert 0 <= m["mpc_handed"] < 30  # some periods the plan's
     tr = mpc.trajectory()
     assert np.abs(tr["steer"]).max() <= 0.5 + 1e-9
     assert np.all(np.isfinite(tr["lateral_error"]))
