@@ -45,11 +45,11 @@ def _run(job: tuple[int, str, dict, Path | None, float]) -> tuple[int, str, dict
 
     _, _, data, _ = item(kind)
     if kind == "mpc":
-        # Seeded, the first update starts from the oracle's plan, not the impact's search.
         # A key "control.K" is [control]'s own (rate_hz), the others [control.mpc]'s.
         own = {k.removeprefix("control."): v for k, v in keys.items() if k.startswith("control.")}
         keys = {k: v for k, v in keys.items() if not k.startswith("control.")}
         data["control"].update(own)
+        # Seeded, the first update starts from the oracle's plan, not the impact's search.
         data["control"]["mpc"] = {"search_s": 0.0, **keys} if seeds else keys
     update = mpc.Planner.update
     optimum = seeds / f"{item('feedback')[1]}.parquet" if seeds and kind == "mpc" else None

@@ -97,7 +97,7 @@ def test_a_manoeuvre_holds_each_interval_and_ends_after_its_last():
             t = t0 + m * planner.period
             cs[2] = -1.0  # T_U: set at an interval's start only
             on = planner._manoeuvre_on(t)
-            driven.append((on and planner._drive(t, 0.0, cs), cs[2] == t) if on else None)
+            driven.append((planner._drive(t, 0.0, cs), cs[2] == t) if on else None)
         assert driven == [(False, True), (False, False), (False, True), (False, False),
                           None], t0
         assert planner.manoeuvre is None and planner.law_after == (after == "law")
