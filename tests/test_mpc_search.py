@@ -1,8 +1,9 @@
 """The mpc's impact search (``[control.mpc]`` ``search_s``, control/search.py): on a side impact
 the law alone leaves 8.5 m off its path (impact 137 of side_impacts.toml, spun 180° and nearly
 stopped facing backwards), a manoeuvre then the law keeps it within the lane; a search that
-chooses nothing leaves the run as it was without one, bit for bit; after the manoeuvre the
-planner drives (``after_search``), or the law."""
+chooses nothing leaves the run as it was without one, bit for bit; a manoeuvre drives only
+where it also beats the first plan (``search_against``); after it the planner drives
+(``after_search``), or the law."""
 
 import dataclasses
 import itertools
@@ -20,10 +21,10 @@ ENVELOPE = REPO / "scenarios" / "experiments" / "side_impacts.toml"
 SAMPLE = 137
 
 
-def _impact(kind: str, duration: float = 12.0, **mpc):
+def _impact(kind: str, duration: float = 12.0, sample: int = SAMPLE, **mpc):
     experiment = load_experiment(ENVELOPE)
     run = next(r for r in experiment.plan()
-               if r.point.get("control.kind") == kind and r.sample == SAMPLE)
+               if r.point.get("control.kind") == kind and r.sample == sample)
     _, _, data, _ = experiment.item(run)
     data["duration"] = duration
     if mpc:
@@ -58,6 +59,19 @@ def test_the_search_drives_a_manoeuvre_that_beats_the_law_by_its_margin(feedback
     without = _impact("mpc", search_s=0.0).metrics
     assert without["mpc_search_ms"] == 0.0 and without["mpc_search_hold_s"] == 0.0
     assert without["peak_lateral_deviation_m"] > 8.0
+
+
+def test_the_manoeuvre_must_also_beat_the_first_plan():
+    """Impact 85: a manoeuvre (hold 0.3 s) beats the law's predicted peak by more than the
+    margin, but the first update's plan, then the law, is predicted lower still: by default
+    (``search_against = "plan"``) the planner drives from the first update, and the run peaks
+    lower than the manoeuvre's (0.19 against 0.35 m, the oracle's 0.18 m)."""
+    against_law = _impact("mpc", duration=6.0, sample=85, search_against="law").metrics
+    against_plan = _impact("mpc", duration=6.0, sample=85).metrics
+    assert against_law["mpc_search_hold_s"] > 0.0
+    assert against_plan["mpc_search_hold_s"] == 0.0 and against_plan["mpc_search_ms"] > 0.0
+    assert (against_plan["peak_lateral_deviation_m"]
+            < against_law["peak_lateral_deviation_m"] - 0.1)
 
 
 def test_a_search_that_chooses_nothing_changes_nothing():

@@ -3,7 +3,8 @@
 
 At the first update that plans, the impact's search (``control.search``, ``search_s``) may
 choose an open-loop manoeuvre to drive first: a spun car's first tenths of a second decide
-more than a horizon of 2.5 s sees. After it (``after_search``), and otherwise at each
+more than a horizon of 2.5 s sees. It drives where its prediction beats that update's plan's
+(``search_against``). After it (``after_search``), and otherwise at each
 update, from the measured state and the steering the actuator holds:
 
 1. the last plan's inputs, shifted to start now (the first update: the steering held, no
@@ -104,6 +105,7 @@ class MpcSpec:
     search_exact: int = 3
     search_margin_m: float = 0.3  # m
     after_search: str = "plan"  # "plan" | "law": what drives after the search's manoeuvre
+    search_against: str = "plan"  # "plan" | "law": what the manoeuvre must beat
 
 
 @lru_cache(maxsize=16)
@@ -372,15 +374,13 @@ class Planner:
             # The first update that plans: the impact's search (control.search).
             self.searched = True
             begun = time.perf_counter()
-            rows = search.search(self, k, state, cs, steer)
+            found = search.search(self, k, state, cs, steer)
             self.search_ms = 1e3 * (time.perf_counter() - begun)
-            if rows is not None:
-                self.manoeuvre = (t, rows)
-                self.search_hold_s = len(rows) * self.dt
-                # No plan is made after it: the plan only says that the steering is in cs.
-                self.plan = Plan(t, self._shifted(t))
-                return self._drive(t, steer, cs)
+            if found is not None and self.spec.search_against == "law":
+                return self._begin_manoeuvre(t, found[0], steer, cs)
             start = time.perf_counter()  # the search is timed apart (mpc_search_ms)
+        else:
+            found = None
         u = self._shifted(t)
         cost = self._cost(self._rolled(x0, u, kappa)[0], u)
         guided = None
@@ -395,8 +395,6 @@ class Planner:
             if guided_cost < cost or self.plan is None:
                 u, cost = guided, guided_cost
         u, cost, solved = self._iterate(x0, u, kappa, station, cost)
-        if not solved:
-            self.fallbacks += 1
         if guided is not None:
             reach = self.limits.max_steer_rad / self.period
             scaled = u.copy()
@@ -405,7 +403,24 @@ class Planner:
             handed = closed_score <= self._score(planned)
         else:
             handed = False
+        if found is not None:
+            # The search's manoeuvre against this plan, each followed by the law, as far
+            # ahead: the one whose peak is lower drives. The prediction is the search's time;
+            # where the manoeuvre drives, the plan's too.
+            planned = time.perf_counter()
+            scaled = u.copy()
+            scaled[:, 1:] *= KN
+            total = max(1, round(self.spec.search_s / self.dt))
+            reach = self.limits.max_steer_rad / self.period
+            planned_peak = self.guide.peak(k, state, cs, steer, scaled, reach, total, True)
+            if found[1] < planned_peak:
+                self.search_ms += 1e3 * (time.perf_counter() - start)
+                return self._begin_manoeuvre(t, found[0], steer, cs)
+            self.search_ms += 1e3 * (time.perf_counter() - planned)
+            start += time.perf_counter() - planned
         self.solve_s.append(time.perf_counter() - start)
+        if not solved:
+            self.fallbacks += 1
         if handed:
             self.plan = Plan(t, guided)
             self.handed += 1
@@ -451,6 +466,15 @@ class Planner:
             if it + 1 < iterations:  # another QP: about the new plan
                 xs, a_blocks, b_blocks, ds = self._linearised(x0, u, kappa)
         return u, cost, solved
+
+    def _begin_manoeuvre(self, t: float, rows: np.ndarray, steer: float,
+                         cs: np.ndarray) -> bool:
+        """The search's manoeuvre ``rows`` driven from t."""
+        self.manoeuvre = (t, rows)
+        self.search_hold_s = len(rows) * self.dt
+        # No plan is made after it: the plan only says that the steering is in cs.
+        self.plan = Plan(t, self._shifted(t))
+        return self._drive(t, steer, cs)
 
     def _manoeuvre_on(self, t: float) -> bool:
         """Whether the search's manoeuvre still drives at t; at its end, ``after_search``

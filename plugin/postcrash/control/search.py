@@ -60,10 +60,10 @@ def manoeuvres(planner, intervals: tuple[int, ...], steer: float) -> list[np.nda
 
 
 def search(planner, k: int, state: np.ndarray, cs: np.ndarray,
-           steer: float) -> np.ndarray | None:
+           steer: float) -> tuple[np.ndarray, float] | None:
     """The manoeuvre to drive from the first update that plans (global sub-step k of the
-    rollouts, ``state``, the running state ``cs``, the steering ``steer`` now), or None where
-    none beats the law."""
+    rollouts, ``state``, the running state ``cs``, the steering ``steer`` now) and its
+    predicted peak, or None where none beats the law."""
     spec, guide = planner.spec, planner.guide
     total = max(1, round(spec.search_s / planner.dt))
     holds = tuple(sorted({min(total, max(1, round(h / planner.dt))) for h in spec.search_holds_s}))
@@ -77,4 +77,4 @@ def search(planner, k: int, state: np.ndarray, cs: np.ndarray,
         peak = guide.peak(k, state, cs, steer, rows, reach, total, True)
         if peak < best_peak:
             best, best_peak = rows, peak
-    return best
+    return None if best is None else (best, best_peak)

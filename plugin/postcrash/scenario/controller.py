@@ -95,6 +95,11 @@ class MpcSection(Section):
         "plan", description=(
             "What drives after the search's manoeuvre: `plan`, the planner, as at any update; "
             "`law`, the feedback law for the rest of the run, as the search predicted it."))
+    search_against: Literal["plan", "law"] = Field(
+        "plan", description=(
+            "What the search's manoeuvre must beat besides the law's peak by "
+            "`search_margin_m`: `plan`, the first update's plan, the law after it, predicted "
+            "as far; `law`, the law alone."))
     guide: Literal["feedback", "first", "none"] = Field(
         "feedback", description=(
             "The plan an update may start from besides the last one, shifted: `feedback`, at "
