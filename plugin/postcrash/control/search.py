@@ -15,8 +15,10 @@ straight ahead or full right, held for one of ``search_holds_s``. Every one is p
 rollouts' coarse step (``takeover.ROLLOUT_STEP_S``) over ``search_s``, the law from the end of
 its hold; the ``search_exact`` best of them and the law alone again at the run's own sub-step,
 as the run will drive them (on a spinning car the coarse step ranks some wrongly). The best is
-driven where it beats the law's own peak by ``search_margin_m``: its hold, then the planner from
-its end (``after_search = "plan"``), or the law for the rest of the run, as predicted.
+driven where it beats the law's own peak by ``search_margin_m`` and, by default
+(``search_against = "plan"``), the first update's plan then the law (``Planner.update``): its
+hold, then the planner from its end (``after_search = "plan"``), or the law for the rest of the
+run, as predicted.
 """
 
 from __future__ import annotations
