@@ -44,7 +44,7 @@ class MpcSection(Section):
         0.01, description=(
             "[-] An update's QPs end where one moves no input by this share of its limit."))
     first_iterations: Annotated[int, Field(ge=1)] = Field(
-        10, description="[-] QPs of the first update (it has no plan to start from).")
+        40, description="[-] QPs of the first update (it has no plan to start from).")
     max_iterations: Annotated[int, Field(ge=1)] = Field(
         4000, description=(
             "[-] The QP solver's iterations a solve may take; one that needs more keeps the "
