@@ -395,29 +395,27 @@ class Planner:
             if guided_cost < cost or self.plan is None:
                 u, cost = guided, guided_cost
         u, cost, solved = self._iterate(x0, u, kappa, station, cost)
-        if guided is not None:
-            reach = self.limits.max_steer_rad / self.period
-            scaled = u.copy()
-            scaled[:, 1:] *= KN
-            _, planned = self.guide.rollout(k, state, cs, steer, scaled, reach, self.tail)
-            handed = closed_score <= self._score(planned)
-        else:
-            handed = False
+        reach = self.limits.max_steer_rad / self.period
+        scaled = u.copy()
+        scaled[:, 1:] *= KN
         if found is not None:
             # The search's manoeuvre against this plan, each followed by the law, as far
-            # ahead: the one whose peak is lower drives. The prediction is the search's time;
-            # where the manoeuvre drives, the plan's too.
-            planned = time.perf_counter()
-            scaled = u.copy()
-            scaled[:, 1:] *= KN
+            # ahead: the one whose peak is lower drives (and the plan is not judged against
+            # the law). The prediction is the search's time; where the manoeuvre drives, the
+            # plan's too.
+            judged = time.perf_counter()
             total = max(1, round(self.spec.search_s / self.dt))
-            reach = self.limits.max_steer_rad / self.period
             planned_peak = self.guide.peak(k, state, cs, steer, scaled, reach, total, True)
             if found[1] < planned_peak:
                 self.search_ms += 1e3 * (time.perf_counter() - start)
                 return self._begin_manoeuvre(t, found[0], steer, cs)
-            self.search_ms += 1e3 * (time.perf_counter() - planned)
-            start += time.perf_counter() - planned
+            self.search_ms += 1e3 * (time.perf_counter() - judged)
+            start += time.perf_counter() - judged
+        if guided is not None:
+            _, planned = self.guide.rollout(k, state, cs, steer, scaled, reach, self.tail)
+            handed = closed_score <= self._score(planned)
+        else:
+            handed = False
         self.solve_s.append(time.perf_counter() - start)
         if not solved:
             self.fallbacks += 1
